@@ -1,0 +1,91 @@
+"""Per-curve quantities: elastic modulus by a named method, peak, residual strength, brittleness.
+
+All functions take the loading branch as (strain, load) arrays with the load positive in the
+direction of loading: the deviator sigma1 - sigma3 in compression, the tensile stress in tension,
+and strain likewise positive. Pure functions: no engine, no files.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+E_METHODS = ("regression", "tangent50", "secant50")
+# Regression window on the pre-peak branch, as fractions of the peak load (documented in docs/methods.md).
+REGRESSION_WINDOW = (0.2, 0.6)
+
+
+@dataclass(frozen=True)
+class Modulus:
+    E_MPa: float
+    R2: float
+    method: str
+    n_points: int
+
+
+def peak(strain: np.ndarray, load: np.ndarray) -> tuple[float, float, int]:
+    """(peak load, strain at peak, index of the peak)."""
+    i = int(np.argmax(load))
+    return float(load[i]), float(strain[i]), i
+
+
+def _linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Slope and R^2 of a least-squares line."""
+    slope, intercept = np.polyfit(x, y, 1)
+    residual = y - (slope * x + intercept)
+    total = np.sum((y - y.mean()) ** 2)
+    r2 = 1.0 - float(np.sum(residual**2) / total) if total > 0 else float("nan")
+    return float(slope), r2
+
+
+def elastic_modulus(strain: np.ndarray, load: np.ndarray, method: str = "regression",
+                    window: tuple[float, float] = REGRESSION_WINDOW) -> Modulus:
+    """Elastic modulus (MPa if the load is in MPa) from the pre-peak branch.
+
+    regression: least-squares slope over the points whose load lies in ``window`` times the peak;
+    tangent50: slope of a local fit over 40-60% of the peak (ISRM's tangent modulus at 50%);
+    secant50: load / strain at the first point reaching 50% of the peak.
+    """
+    if method not in E_METHODS:
+        raise ValueError(f"method = {method!r}; allowed: {', '.join(E_METHODS)}")
+    strain, load = np.asarray(strain, float), np.asarray(load, float)
+    p, _, ip = peak(strain, load)
+    pre_s, pre_l = strain[: ip + 1], load[: ip + 1]
+    if method == "secant50":
+        j = int(np.argmax(pre_l >= 0.5 * p))
+        e = pre_l[j] / pre_s[j] if pre_s[j] > 0 else float("nan")
+        return Modulus(float(e), float("nan"), method, 1)
+    lo, hi = window if method == "regression" else (0.4, 0.6)
+    mask = (pre_l >= lo * p) & (pre_l <= hi * p)
+    if mask.sum() < 3:
+        return Modulus(float("nan"), float("nan"), method, int(mask.sum()))
+    slope, r2 = _linear_fit(pre_s[mask], pre_l[mask])
+    return Modulus(slope, r2, method, int(mask.sum()))
+
+
+def residual_strength(strain: np.ndarray, load: np.ndarray, tail: float = 0.1) -> float:
+    """Mean load over the last ``tail`` fraction of the post-peak strain range (NaN if no post-peak)."""
+    strain, load = np.asarray(strain, float), np.asarray(load, float)
+    _, s_peak, ip = peak(strain, load)
+    if ip >= len(load) - 1:
+        return float("nan")
+    cut = strain[-1] - tail * (strain[-1] - s_peak)
+    return float(load[(strain >= cut) & (np.arange(len(load)) > ip)].mean())
+
+
+def brittleness(strain: np.ndarray, load: np.ndarray, modulus_MPa: float) -> float:
+    """Post-peak drop modulus over elastic modulus, |M| / E, from the peak to 80% of it.
+
+    Above about 1 the specimen loses strength faster than it gained it (brittle, a steep drop);
+    well below 1 it softens slowly. NaN when the load never falls to 80% of the peak.
+    """
+    strain, load = np.asarray(strain, float), np.asarray(load, float)
+    p, s_peak, ip = peak(strain, load)
+    post = np.nonzero((np.arange(len(load)) > ip) & (load <= 0.8 * p))[0]
+    if len(post) == 0 or not np.isfinite(modulus_MPa) or modulus_MPa <= 0:
+        return float("nan")
+    j = post[0]
+    d_strain = strain[j] - s_peak
+    if d_strain <= 0:
+        return float("inf")
+    return float((p - load[j]) / d_strain / modulus_MPa)

@@ -1,0 +1,95 @@
+"""The engine interface and the safe deck renderer that every engine shares.
+
+An engine is split as in ASE's generic file-IO calculators: a *profile* (which executable, which
+version, how to launch it safely) and the engine's knowledge (how to write decks for a run spec,
+which files come out, how to read them into engine-neutral tables).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Protocol
+
+import jinja2
+import pandas as pd
+
+TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
+COMPLETION_MARKER = "RFCA_DECK_COMPLETE"
+
+
+class Literal(str):
+    """A string that has been quoted for a deck's language and may be inserted as it is."""
+
+
+def _finalize(value: object) -> str:
+    """Only numbers, lists of numbers and quoted literals may reach a deck."""
+    if isinstance(value, Literal):
+        return value
+    if isinstance(value, bool):
+        return "True" if value else "False"
+    if isinstance(value, (int, float)):
+        if not math.isfinite(value):
+            raise jinja2.TemplateError(f"non-finite number {value!r} cannot reach a deck")
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_finalize(v) for v in value) + "]"
+    raise jinja2.TemplateError(
+        f"a value of type {type(value).__name__} ({value!r:.40}) reached a deck unquoted; "
+        "pass numbers, or strings through the q filter")
+
+
+def make_environment(engine: str, quote: Callable[[str], str]) -> jinja2.Environment:
+    """A Jinja2 environment for ``templates/<engine>/`` with StrictUndefined and value checks."""
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES / engine)),
+                             undefined=jinja2.StrictUndefined, finalize=_finalize,
+                             keep_trailing_newline=True, autoescape=False)
+    env.filters["q"] = lambda s: Literal(quote(str(s)))
+    return env
+
+
+def python_literal(s: str) -> str:
+    """A Python string literal for any text (repr escapes quotes, newlines and backslashes)."""
+    return repr(s)
+
+
+@dataclass(frozen=True)
+class EngineProfile:
+    """Machine knowledge: where the engine is and which version it is."""
+
+    name: str
+    executable: str
+    version: str
+
+
+@dataclass
+class EngineOutputs:
+    """Engine-neutral raw results of one test, in SI units (parsers turn them into user tables)."""
+
+    particles: pd.DataFrame      # id, class, x_m, y_m, r_m at the start of loading
+    curve: pd.DataFrame          # iter, time_s, axial_strain, lateral_strain, sigma_axial_Pa, ...
+    breaks: pd.DataFrame         # id1, id2, mode, iter, time_s, axial_strain, x_m, y_m
+    contacts: dict[str, pd.DataFrame]  # label -> id1, id2, r1_m, r2_m, x_m, y_m, fn_N, bonded
+    summary: dict
+
+
+class Engine(Protocol):
+    """What the runner needs from an engine module."""
+
+    name: str
+
+    def profile(self) -> EngineProfile: ...
+
+    def specimen_inputs(self, spec, material, options, loose: pd.DataFrame) -> dict[str, str]: ...
+
+    def test_inputs(self, run_spec) -> dict[str, str]: ...
+
+    def argv(self, profile: EngineProfile, deck: str) -> list[str]: ...
+
+    def expected_specimen_files(self) -> list[str]: ...
+
+    def expected_test_files(self) -> list[str]: ...
+
+    def read_packing(self, workdir: Path) -> tuple[pd.DataFrame, dict]: ...
+
+    def read_outputs(self, workdir: Path) -> EngineOutputs: ...

@@ -1,0 +1,207 @@
+"""Everything rfca knows about YADE: the parameter mapping, the decks, the launch, the outputs.
+
+Mapping (docs/mapping.md): in PFC2D a contact or parallel bond of modulus E between discs of radii
+R1, R2 and out-of-plane thickness t has normal stiffness k = E * 2 min(R) t / (R1 + R2). YADE gives
+new contacts kn = 2 Ea Ra Eb Rb / (Ea Ra + Eb Rb); with a per-class Young's modulus
+E_class = E_contact * t / R_class this equals E_contact * t for two discs of the class's mean
+radius, which is PFC2D's value for equal discs. At bonding the deck overwrites every bonded
+contact's kn, ks and strengths with the PFC2D form exactly.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import math
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pandas as pd
+
+from ..errors import EngineNotFound, ParseError
+from ..materials import Material, ModelOptions
+from ..specimen import SpecimenSpec
+from .base import EngineOutputs, EngineProfile, make_environment, python_literal
+
+MM = 1e-3
+MPA = 1e6
+INSTALL_HINT = "install it with: apt-get install -y yade (or run scripts/setup.sh)"
+
+# Numerical controls of the decks: not physics, but recorded in every deck and its echo.
+CONTROLS = {
+    "timestep_safety": 0.5,
+    "check_interval": 20,          # steps between compaction checks
+    "unbalanced_tol": 0.01,        # unbalanced force ratio taken as static equilibrium
+    "relax_steps": 4000,           # cap on settling steps after each layer
+    "compaction_step_fraction": 0.003,   # top wall moves at most this * r_min per step
+    "compaction_dt_factor": 10.0,  # mass-scaled compaction timestep / finest disc's timestep
+    "record_interval": 25,         # steps between curve records
+    "scan_every_records": 4,       # bond-break scans every this many records
+    "servo_interval": 5,           # steps between servo updates of the lateral walls
+    "servo_gain": 0.3,
+    "servo_max_step_fraction": 0.002,
+    "sigma3_tolerance": 0.01,      # consolidation: relative stress tolerance
+    "sigma3_abs_tolerance_Pa": 2000.0,
+    "consolidation_max_steps": 60000,
+}
+
+
+class Yade:
+    """The YADE engine (Debian package 2023.02a), run single-threaded with no reachable socket."""
+
+    name = "yade"
+
+    def profile(self) -> EngineProfile:
+        return _profile()
+
+    def argv(self, profile: EngineProfile, deck: str) -> list[str]:
+        # A private network namespace: YADE's Python prompt and XMLRPC servers are unreachable.
+        return ["unshare", "-rn", profile.executable, "-n", "-x", deck]
+
+    # ---- specimen stage -------------------------------------------------------------------
+    def specimen_params(self, spec: SpecimenSpec, material: Material,
+                        options: ModelOptions, loose: pd.DataFrame) -> dict:
+        p = _material_params(spec, material, options)
+        p.update(
+            width_m=spec.width_mm * MM,
+            porosity=spec.porosity,
+            compaction_stress_Pa=spec.compaction_stress_MPa * MPA,
+            max_fill_height_m=float(loose["fill_height_mm"].max()) * MM,
+            platen_friction_rad=0.0,   # compaction is frictionless (walls and grains)
+        )
+        p.update({k: CONTROLS[k] for k in ("timestep_safety", "check_interval", "unbalanced_tol",
+                                           "relax_steps", "compaction_step_fraction",
+                                           "compaction_dt_factor")})
+        return p
+
+    def specimen_inputs(self, spec: SpecimenSpec, material: Material, options: ModelOptions,
+                        loose: pd.DataFrame) -> dict[str, str]:
+        params = self.specimen_params(spec, material, options, loose)
+        si = pd.DataFrame({"layer": loose["layer"], "class": loose["class"],
+                           "x_m": loose["x_mm"] * MM, "y_m": loose["y_mm"] * MM,
+                           "r_m": loose["r_mm"] * MM, "fill_height_m": loose["fill_height_mm"] * MM})
+        return {"specimen.py": self._render("specimen.py.j2", "specimen.py",
+                                            "layered filling and compaction", params),
+                "loose.csv": si.to_csv(index=False, float_format="%.9e")}
+
+    def expected_specimen_files(self) -> list[str]:
+        return ["packing.csv", "packing.json", "echo.json"]
+
+    def read_packing(self, workdir: Path) -> tuple[pd.DataFrame, dict]:
+        """The compacted packing in mm, and the compaction record."""
+        df = _read_csv(workdir / "packing.csv")
+        info = _read_json(workdir / "packing.json")
+        packing = pd.DataFrame({"id": df["id"], "class": df["class"], "x_mm": df["x_m"] / MM,
+                                "y_mm": df["y_m"] / MM, "r_mm": df["r_m"] / MM})
+        return packing, info
+
+    # ---- test stage -----------------------------------------------------------------------
+    def test_params(self, run) -> dict:
+        m, o, ld, sp = run.material, run.options, run.loading, run.specimen
+        p = _material_params(sp, m, o)
+        p.update(
+            packing_csv="specimen/packing.csv",
+            friction_rad=math.radians(m.friction_angle_deg),
+            platen_friction_rad=math.radians(o.platen_friction_deg),
+            contact_modulus_Pa=m.linear_contact_modulus_MPa * MPA,
+            bond_modulus_Pa=m.bond_modulus_MPa * MPA,
+            contact_kn_over_ks=m.contact_kn_over_ks,
+            bond_kn_over_ks=m.bond_kn_over_ks,
+            bond_tensile_Pa=m.bond_tensile_strength_MPa * MPA,
+            bond_cohesion_Pa=m.bond_cohesion_MPa * MPA,
+            bond_area_pfc2d=o.bond_area_law == "pfc2d",
+            bond_gap_factor=o.bond_gap_factor,
+            fine_stiffness_factor=o.fine_stiffness_factor,
+            sigma3_Pa=ld.sigma3_MPa * MPA,
+            strain_rate_per_s=ld.strain_rate_per_s,
+            post_peak_drop=ld.post_peak_drop,
+            max_axial_strain=ld.max_axial_strain,
+            snapshot_stresses_Pa=[s * MPA for s in ld.snapshot_stresses_MPa],
+            grip_height_m=sp.coarse_diameter_mm[1] * MM,
+        )
+        p.update(CONTROLS)
+        return p
+
+    def test_inputs(self, run) -> dict[str, str]:
+        deck = f"{run.loading.test}.py"
+        return {deck: self._render(f"{run.loading.test}.py.j2", deck,
+                                   f"{run.loading.test} test", self.test_params(run))}
+
+    def expected_test_files(self) -> list[str]:
+        return ["curve_raw.csv", "breaks_raw.csv", "particles.csv", "summary.json", "echo.json",
+                "contacts_raw_bonded.csv", "contacts_raw_peak.csv", "contacts_raw_end.csv"]
+
+    def read_outputs(self, workdir: Path) -> EngineOutputs:
+        summary = _read_json(workdir / "summary.json")
+        contacts = {label: _read_csv(workdir / f"contacts_raw_{label}.csv")
+                    for label in summary["snapshots"]}
+        return EngineOutputs(particles=_read_csv(workdir / "particles.csv"),
+                             curve=_read_csv(workdir / "curve_raw.csv"),
+                             breaks=_read_csv(workdir / "breaks_raw.csv"),
+                             contacts=contacts, summary=summary)
+
+    def _render(self, template: str, deck_name: str, title: str, params: dict) -> str:
+        from .. import __version__
+        return _environment().get_template(template).render(
+            params=params, deck_name=deck_name, title=title, rfca_version=__version__)
+
+
+def _material_params(spec: SpecimenSpec, m: Material, o: ModelOptions) -> dict:
+    """Per-class Young's moduli and the shared grain and damping parameters, SI."""
+    t = m.thickness_mm * MM
+    r_fine = sum(spec.fine_diameter_mm) / 4.0 * MM
+    r_coarse = sum(spec.coarse_diameter_mm) / 4.0 * MM
+    e_contact = m.linear_contact_modulus_MPa * MPA
+    return {
+        "thickness_m": t,
+        "young_fine_Pa": e_contact * t / r_fine * o.fine_stiffness_factor,
+        "young_coarse_Pa": e_contact * t / r_coarse,
+        "ks_over_kn": 1.0 / m.contact_kn_over_ks,
+        "density_kg_m3": m.density_kg_m3,
+        "local_damping": m.local_damping,
+        "rolling_resistance": o.rolling_resistance,
+        "rolling_stiffness": o.rolling_stiffness,
+        "rolling_strength": o.rolling_strength,
+        "wall_half_thickness_m": spec.coarse_diameter_mm[1] * MM,
+    }
+
+
+@functools.lru_cache(maxsize=1)
+def _environment():
+    return make_environment("yade", python_literal)
+
+
+@functools.lru_cache(maxsize=1)
+def _profile() -> EngineProfile:
+    exe = shutil.which("yade")
+    if exe is None:
+        raise EngineNotFound(f"YADE is not installed (no 'yade' on PATH); {INSTALL_HINT}")
+    if shutil.which("unshare") is None:
+        raise EngineNotFound("'unshare' (util-linux) is needed to run YADE without reachable "
+                             "network servers; install it with: apt-get install -y util-linux")
+    out = subprocess.run(["unshare", "-rn", exe, "--version"], capture_output=True, text=True,
+                         timeout=120)
+    match = re.search(r"Yade version:\s*(\S+)", out.stdout + out.stderr)
+    if out.returncode != 0 or not match:
+        raise EngineNotFound(f"'{exe} --version' failed (exit {out.returncode}): "
+                             f"{(out.stdout + out.stderr)[-300:]}; {INSTALL_HINT}")
+    return EngineProfile(name="yade", executable=exe, version=match.group(1))
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    if not path.exists():
+        raise ParseError(f"{path} is missing: the deck did not write it")
+    try:
+        return pd.read_csv(path)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise ParseError(f"{path} is malformed: {exc}") from exc
+
+
+def _read_json(path: Path) -> dict:
+    if not path.exists():
+        raise ParseError(f"{path} is missing: the deck did not write it")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ParseError(f"{path} is malformed: {exc}") from exc

@@ -1,0 +1,70 @@
+"""Micro-parameters at the user's level (the paper's Table 3 terms) and the named model options.
+
+How these map onto an engine's own parameters lives in that engine's module (docs/mapping.md).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from . import validate
+
+BOND_AREA_LAWS = ("pfc2d", "yade")
+
+
+@dataclass(frozen=True)
+class Material:
+    """Table 3 of the paper, in MPa, degrees, kg/m^3 and mm."""
+
+    linear_contact_modulus_MPa: float = 75.0
+    contact_kn_over_ks: float = 1.2
+    bond_modulus_MPa: float = 296.0
+    bond_kn_over_ks: float = 1.2
+    bond_tensile_strength_MPa: float = 0.3
+    bond_cohesion_MPa: float = 1.5
+    friction_angle_deg: float = 30.0
+    # Table 3 prints "2.5 g/m^2"; read as 2500 kg/m^3 (quartz and fly ash are 2.2-2.7 g/cm^3).
+    density_kg_m3: float = 2500.0
+    thickness_mm: float = 1.0
+    local_damping: float = 0.7
+
+    def __post_init__(self) -> None:
+        v = validate.number
+        v("linear_contact_modulus_MPa", self.linear_contact_modulus_MPa, 0, 1e5, lo_open=True, unit="MPa")
+        v("contact_kn_over_ks", self.contact_kn_over_ks, 0.1, 10)
+        v("bond_modulus_MPa", self.bond_modulus_MPa, 0, 1e5, unit="MPa")
+        v("bond_kn_over_ks", self.bond_kn_over_ks, 0.1, 10)
+        v("bond_tensile_strength_MPa", self.bond_tensile_strength_MPa, 0, 1e3, unit="MPa")
+        v("bond_cohesion_MPa", self.bond_cohesion_MPa, 0, 1e3, unit="MPa")
+        v("friction_angle_deg", self.friction_angle_deg, 0, 89, unit="deg")
+        v("density_kg_m3", self.density_kg_m3, 100, 20000, unit="kg/m^3")
+        v("thickness_mm", self.thickness_mm, 0.01, 1000, unit="mm")
+        v("local_damping", self.local_damping, 0, 0.95)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """Physical effects as named switches, so later work can turn each on or off per run."""
+
+    bond_area_law: str = "pfc2d"          # bond area 2 min(R) t (PFC2D) or min(R)^2 (YADE's own)
+    rolling_resistance: bool = False      # moment law at contacts (CohFrictMat.momentRotationLaw)
+    rolling_stiffness: float = 0.25       # alphaKr: kr = alphaKr * ks * R1 R2
+    rolling_strength: float = 0.1         # etaRoll: maximum moment = etaRoll * R * Fn
+    platen_friction_deg: float = 0.0      # friction between specimen and platens or lateral walls
+    fine_stiffness_factor: float = 1.0    # per-class stiffness: fine discs' moduli times this
+    bond_gap_factor: float = 1.02         # pairs closer than factor * (R1 + R2) are bonded
+
+    def __post_init__(self) -> None:
+        validate.choice("bond_area_law", self.bond_area_law, BOND_AREA_LAWS)
+        if not isinstance(self.rolling_resistance, bool):
+            raise validate.InputError("rolling_resistance", self.rolling_resistance, "true or false")
+        validate.number("rolling_stiffness", self.rolling_stiffness, 0, 10)
+        validate.number("rolling_strength", self.rolling_strength, 0, 10)
+        validate.number("platen_friction_deg", self.platen_friction_deg, 0, 89, unit="deg")
+        validate.number("fine_stiffness_factor", self.fine_stiffness_factor, 0.01, 100)
+        validate.number("bond_gap_factor", self.bond_gap_factor, 1.0, 1.5)
+
+    def to_dict(self) -> dict:
+        return asdict(self)

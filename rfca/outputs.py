@@ -1,0 +1,130 @@
+"""Engine-neutral raw outputs (SI) -> the user's tables (MPa, mm) and result.json. Pure functions."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from .analysis import curves
+from .engines.base import EngineOutputs
+from .specimen import COARSE, FINE
+
+MPA, MM = 1e6, 1e-3
+CONTACT_TYPES = ("I", "II", "III")   # coarse-coarse, fine-coarse, fine-fine (paper section 4.4.1)
+BREAK_MODES = ("tensile", "shear")
+
+
+def contact_type(class1: np.ndarray, class2: np.ndarray) -> np.ndarray:
+    """Type I coarse-coarse, II fine-coarse, III fine-fine."""
+    n_fine = (np.asarray(class1) == FINE).astype(int) + (np.asarray(class2) == FINE).astype(int)
+    return np.array(CONTACT_TYPES)[n_fine]
+
+
+def _classes(particles: pd.DataFrame) -> pd.Series:
+    return particles.set_index("id")["class"]
+
+
+def contacts_table(raw: pd.DataFrame, particles: pd.DataFrame) -> pd.DataFrame:
+    cls = _classes(particles)
+    return pd.DataFrame({
+        "id1": raw["id1"], "id2": raw["id2"],
+        "r1_mm": raw["r1_m"] / MM, "r2_mm": raw["r2_m"] / MM,
+        "x_mm": raw["x_m"] / MM, "y_mm": raw["y_m"] / MM,
+        "contact_type": contact_type(cls.loc[raw["id1"]].to_numpy(), cls.loc[raw["id2"]].to_numpy()),
+        "normal_force_N": raw["fn_N"],
+        "bonded": raw["bonded"].astype(bool),
+    })
+
+
+def cracks_table(raw: pd.DataFrame, particles: pd.DataFrame) -> pd.DataFrame:
+    cls = _classes(particles)
+    return pd.DataFrame({
+        "id1": raw["id1"], "id2": raw["id2"],
+        "x_mm": raw["x_m"] / MM, "y_mm": raw["y_m"] / MM,
+        "axial_strain": raw["axial_strain"], "time_s": raw["time_s"], "iter": raw["iter"],
+        "mode": raw["mode"].astype(str),
+        "contact_type": contact_type(cls.loc[raw["id1"]].to_numpy(), cls.loc[raw["id2"]].to_numpy()),
+    })
+
+
+def curve_table(raw: pd.DataFrame, cracks: pd.DataFrame) -> pd.DataFrame:
+    """The stress-strain curve with cumulative broken bonds by contact type and by mode."""
+    curve = pd.DataFrame({
+        "axial_strain": raw["axial_strain"],
+        "lateral_strain": raw["lateral_strain"],
+        "volumetric_strain": raw["axial_strain"] + raw["lateral_strain"],  # 2D: area strain
+        "sigma1_MPa": raw["sigma_axial_Pa"] / MPA,
+        "sigma3_MPa": raw["sigma_lateral_Pa"] / MPA,
+        "deviator_MPa": (raw["sigma_axial_Pa"] - raw["sigma_lateral_Pa"]) / MPA,
+        "unbalanced_force": raw["unbalanced_force"],
+        "inertial_number": raw["inertial_number"],
+        "iter": raw["iter"], "time_s": raw["time_s"],
+    })
+    iters = raw["iter"].to_numpy()
+    break_iters = np.sort(cracks["iter"].to_numpy())
+    curve["bonds_broken"] = np.searchsorted(break_iters, iters, side="right")
+    for column, values in (("mode", BREAK_MODES), ("contact_type", CONTACT_TYPES)):
+        for value in values:
+            sub = np.sort(cracks.loc[cracks[column] == value, "iter"].to_numpy())
+            curve[f"bonds_broken_{value}"] = np.searchsorted(sub, iters, side="right")
+    return curve
+
+
+def loading_branch(curve: pd.DataFrame, test: str) -> tuple[np.ndarray, np.ndarray]:
+    """(strain, load) positive in the loading direction: the deviator, or the tensile stress."""
+    sign = -1.0 if test == "tension" else 1.0
+    return sign * curve["axial_strain"].to_numpy(), sign * curve["deviator_MPa"].to_numpy()
+
+
+def coordination_number(contacts: pd.DataFrame, n_particles: int) -> float:
+    """z = 2 N_c / N_p with N_c the contacts carrying a compressive normal force (Eq. 9)."""
+    return 2.0 * int((contacts["normal_force_N"] > 0).sum()) / n_particles
+
+
+def result_record(out: EngineOutputs, curve: pd.DataFrame, contacts: dict[str, pd.DataFrame],
+                  cracks: pd.DataFrame, test: str, seed: int) -> dict:
+    """result.json: the run's headline numbers, every name carrying its unit."""
+    strain, load = loading_branch(curve, test)
+    peak_load, strain_at_peak, _ = curves.peak(strain, load)
+    modulus = curves.elastic_modulus(strain, load)
+    particles = out.particles
+    n = len(particles)
+    area = math.pi * float(np.sum(particles["r_m"] ** 2))
+    width, height = out.summary["width_m"], out.summary["height_m"]
+    return {
+        "status": "done",
+        "test": test,
+        "E_MPa": _finite(modulus.E_MPa),
+        "E_R2": _finite(modulus.R2),
+        "E_method": f"{modulus.method} over {curves.REGRESSION_WINDOW[0]:.0%}-"
+                    f"{curves.REGRESSION_WINDOW[1]:.0%} of peak on the pre-peak branch",
+        "peak_MPa": peak_load,
+        "axial_strain_at_peak": strain_at_peak,
+        "residual_MPa": _finite(curves.residual_strength(strain, load)),
+        "brittleness": _finite(curves.brittleness(strain, load, modulus.E_MPa)),
+        "sigma3_MPa_mean": float(curve["sigma3_MPa"].mean()),
+        "n_particles": n,
+        "n_fine": int((particles["class"] == FINE).sum()),
+        "n_coarse": int((particles["class"] == COARSE).sum()),
+        "porosity": 1.0 - area / (width * height),
+        "n_bonds_initial": int(out.summary["n_bonds_initial"]),
+        "n_bonds_broken": int(len(cracks)),
+        "n_bonds_broken_tensile": int((cracks["mode"] == "tensile").sum()),
+        "n_bonds_broken_shear": int((cracks["mode"] == "shear").sum()),
+        "coordination_number": coordination_number(contacts["bonded"], n),
+        "inertial_number_max": float(curve["inertial_number"].max()),
+        "unbalanced_force_max": float(curve["unbalanced_force"].max()),
+        "stop_reason": out.summary["stop_reason"],
+        "engine": out.summary["engine"],
+        "engine_version": out.summary["engine_version"],
+        "seed": seed,
+        "wall_time_s": float(out.summary["wall_time_s"]),
+        "steps": int(out.summary["steps"]),
+        "timestep_s": float(out.summary["timestep_s"]),
+    }
+
+
+def _finite(x: float) -> float | None:
+    """JSON has no NaN: an undefined number is null."""
+    return float(x) if x is not None and math.isfinite(x) else None

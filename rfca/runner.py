@@ -1,0 +1,164 @@
+"""One run end to end: specimen stage, test stage, validators, parsing, a self-describing directory.
+
+The run is built in a staging directory beside its final place and renamed into place when it is
+done or has failed, so a finished run is never half-written and a failed one keeps its log.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from . import __version__, outputs, specimen
+from .engines import get_engine
+from .engines.base import COMPLETION_MARKER, Engine, EngineProfile
+from .errors import EngineFailed, InputError, ParseError
+from .runspec import RunSpec
+from .workspace import (SPEC_FILE, STATUS_FILE, publish, read_status, staging_dir,
+                        write_json_atomic, write_text_atomic)
+
+LOG_FILE = "engine.log"
+LOG_TAIL_LINES = 30
+
+
+def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LOG_FILE) -> None:
+    """Run the engine in ``workdir``, its output to the log; raise EngineFailed on any failure."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    log_path = workdir / log_name
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(argv, cwd=workdir, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+        try:
+            code = proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            raise EngineFailed(f"timeout after {timeout_s:g} s", str(workdir), log_tail(log_path))
+        except BaseException:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            raise
+    text = log_path.read_text(errors="replace")
+    if code == 3 or "RFCA_NAN" in text:
+        raise EngineFailed("the simulation produced NaN", str(workdir), log_tail(log_path))
+    if code != 0:
+        raise EngineFailed(f"engine exited with code {code}", str(workdir), log_tail(log_path))
+    if COMPLETION_MARKER not in text:
+        raise EngineFailed("the deck did not reach its completion marker", str(workdir),
+                           log_tail(log_path))
+
+
+def log_tail(path: Path, lines: int = LOG_TAIL_LINES) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except FileNotFoundError:
+        return ""
+
+
+def check_outputs(workdir: Path, expected: list[str], params: dict) -> None:
+    """Validators before parsing: expected files exist; the deck's echo equals what was asked."""
+    missing = [f for f in expected if not (workdir / f).exists()]
+    if missing:
+        raise EngineFailed(f"missing outputs: {', '.join(missing)}", str(workdir),
+                           log_tail(workdir / LOG_FILE))
+    echo = json.loads((workdir / "echo.json").read_text())
+    asked = json.loads(json.dumps(params))
+    if echo != asked:
+        diff = sorted(k for k in set(echo) | set(asked) if echo.get(k) != asked.get(k))
+        raise EngineFailed(f"the deck's parameter echo differs from the spec in {diff}",
+                           str(workdir))
+
+
+def write_inputs(workdir: Path, files: dict[str, str]) -> None:
+    workdir.mkdir(parents=True, exist_ok=True)
+    for name, text in files.items():
+        (workdir / name).write_text(text)
+
+
+def build_specimen(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path) -> dict:
+    """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json)."""
+    loose = specimen.loose_layers(run.specimen)
+    files = engine.specimen_inputs(run.specimen, run.material, run.options, loose)
+    write_inputs(workdir, files)
+    execute(engine.argv(profile, "specimen.py"), workdir, run.timeout_s)
+    params = engine.specimen_params(run.specimen, run.material, run.options, loose)
+    check_outputs(workdir, engine.expected_specimen_files(), params)
+    packing, info = engine.read_packing(workdir)
+    summary = specimen.summarize(packing, run.specimen, info["height_m"] * 1e3)
+    summary.update(compaction_steps=info["steps"], compaction_layers=info["layers"],
+                   final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6)
+    write_json_atomic(workdir / "specimen.json", summary)
+    return summary
+
+
+def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path) -> dict:
+    """Bond, load and parse; writes curve.csv, contacts_<label>.csv, cracks.csv, result.json."""
+    files = engine.test_inputs(run)
+    write_inputs(workdir, files)
+    deck = next(iter(files))
+    started = time.time()
+    execute(engine.argv(profile, deck), workdir, run.timeout_s)
+    check_outputs(workdir, engine.expected_test_files(), engine.test_params(run))
+    raw = engine.read_outputs(workdir)
+    cracks = outputs.cracks_table(raw.breaks, raw.particles)
+    curve = outputs.curve_table(raw.curve, cracks)
+    if len(curve) < 3:
+        raise ParseError(f"{workdir}: the curve has {len(curve)} records; at least 3 are needed")
+    contacts = {label: outputs.contacts_table(df, raw.particles) for label, df in raw.contacts.items()}
+    curve.to_csv(workdir / "curve.csv", index=False)
+    cracks.to_csv(workdir / "cracks.csv", index=False)
+    for label, df in contacts.items():
+        df.to_csv(workdir / f"contacts_{label}.csv", index=False)
+    result = outputs.result_record(raw, curve, contacts, cracks, run.loading.test, run.specimen.seed)
+    result["sigma3_MPa"] = run.loading.sigma3_MPa
+    result["fine_fraction"] = run.specimen.fine_fraction
+    result["rfca_version"] = __version__
+    result["engine_wall_time_s"] = time.time() - started
+    return result
+
+
+def run(run_spec: RunSpec, out: Path, engine: Engine | None = None) -> dict:
+    """Run one test into ``out`` (idempotent: a done run with the same spec is returned as is)."""
+    engine = engine or get_engine(run_spec.engine)
+    profile = engine.profile()
+    if run_spec.engine_version and run_spec.engine_version != profile.version:
+        raise InputError("engine_version", run_spec.engine_version,
+                         f"the installed {profile.name} version {profile.version}")
+    run_spec = replace(run_spec, engine_version=profile.version)
+    out = Path(out)
+    status = read_status(out)
+    if status is not None:
+        if status.get("run_hash") != run_spec.run_hash():
+            raise InputError("out", str(out), "an empty directory or one holding this same run "
+                             f"(it holds run {status.get('run_hash')})")
+        if status.get("status") == "done":
+            return json.loads((out / "result.json").read_text())
+    staging = staging_dir(out)
+    spec_record = dict(run_spec.to_dict(), run_hash=run_spec.run_hash(), rfca_version=__version__)
+    write_text_atomic(staging / SPEC_FILE, json.dumps(spec_record, indent=1, sort_keys=True) + "\n")
+    started = time.time()
+    try:
+        build_specimen(run_spec, engine, profile, staging / "specimen")
+        result = run_test(run_spec, engine, profile, staging)
+        result["wall_time_s"] = time.time() - started
+        result["run_hash"] = run_spec.run_hash()
+        write_json_atomic(staging / "result.json", result)
+        write_json_atomic(staging / STATUS_FILE, {"status": "done", "run_hash": run_spec.run_hash()})
+        publish(staging, out)
+        return result
+    except (EngineFailed, ParseError) as exc:
+        reason = exc.reason if isinstance(exc, EngineFailed) else str(exc)
+        tail = exc.log_tail if isinstance(exc, EngineFailed) else ""
+        write_json_atomic(staging / STATUS_FILE, {"status": "failed", "reason": reason,
+                                                  "log_tail": tail, "run_hash": run_spec.run_hash()})
+        publish(staging, out)
+        raise EngineFailed(reason, str(out), tail) from exc
+    except BaseException:
+        write_json_atomic(staging / STATUS_FILE, {"status": "failed", "reason": "interrupted",
+                                                  "run_hash": run_spec.run_hash()})
+        publish(staging, out)
+        raise

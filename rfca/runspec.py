@@ -1,0 +1,86 @@
+"""A run's full state point: specimen, material, model options, loading, engine; canonical and hashed."""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+
+from . import validate
+from .materials import Material, ModelOptions
+from .specimen import SpecimenSpec
+
+TESTS = ("uct", "triaxial", "tension")
+ENGINES = ("yade",)
+
+
+@dataclass(frozen=True)
+class LoadingSpec:
+    """How the specimen is loaded and when the run stops (MPa, 1/s, strain as a fraction)."""
+
+    test: str
+    sigma3_MPa: float = 0.0
+    strain_rate_per_s: float = 0.2
+    post_peak_drop: float = 0.3        # stop once the load has fallen this fraction below its peak
+    max_axial_strain: float = 0.05     # stop here in any case (ductile curves)
+    snapshot_stresses_MPa: tuple[float, ...] = (0.5,)
+
+    def __post_init__(self) -> None:
+        validate.choice("test", self.test, TESTS)
+        validate.number("sigma3_MPa", self.sigma3_MPa, 0, 50, unit="MPa")
+        if self.test != "triaxial" and self.sigma3_MPa != 0:
+            raise validate.InputError("sigma3_MPa", self.sigma3_MPa,
+                                      f"0 for the {self.test} test (confinement needs --test triaxial)")
+        validate.number("strain_rate_per_s", self.strain_rate_per_s, 1e-4, 100, unit="1/s")
+        validate.number("post_peak_drop", self.post_peak_drop, 0.01, 0.95)
+        validate.number("max_axial_strain", self.max_axial_strain, 1e-4, 0.5)
+        for s in self.snapshot_stresses_MPa:
+            validate.number("snapshot_stresses_MPa[]", s, 0, 1000, lo_open=True, unit="MPa")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that determines a run's numbers; its hash names the run directory."""
+
+    specimen: SpecimenSpec
+    loading: LoadingSpec
+    material: Material = field(default_factory=Material)
+    options: ModelOptions = field(default_factory=ModelOptions)
+    engine: str = "yade"
+    engine_version: str = ""
+    timeout_s: float = 3600.0
+
+    def __post_init__(self) -> None:
+        validate.choice("engine", self.engine, ENGINES)
+        validate.number("timeout_s", self.timeout_s, 1, 7 * 24 * 3600, unit="s")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def state_point(self) -> dict:
+        """The canonical parameters that define the result (timeout excluded: it does not)."""
+        d = self.to_dict()
+        d.pop("timeout_s")
+        return d
+
+    def run_hash(self) -> str:
+        return state_hash(self.state_point())
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RunSpec":
+        sp = dict(d["specimen"])
+        sp["fine_diameter_mm"] = tuple(sp["fine_diameter_mm"])
+        sp["coarse_diameter_mm"] = tuple(sp["coarse_diameter_mm"])
+        ld = dict(d["loading"])
+        ld["snapshot_stresses_MPa"] = tuple(ld["snapshot_stresses_MPa"])
+        return cls(specimen=SpecimenSpec(**sp), loading=LoadingSpec(**ld),
+                   material=Material(**d["material"]), options=ModelOptions(**d["options"]),
+                   engine=d["engine"], engine_version=d.get("engine_version", ""),
+                   timeout_s=d.get("timeout_s", 3600.0))
+
+
+def canonical_json(d: dict) -> str:
+    return json.dumps(d, sort_keys=True, separators=(",", ":"))
+
+
+def state_hash(d: dict) -> str:
+    return hashlib.sha256(canonical_json(d).encode()).hexdigest()[:16]

@@ -1,0 +1,59 @@
+"""Self-describing run directories: atomic writes, status files and a staging-then-rename finish."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+STATUS_FILE = "status.json"
+SPEC_FILE = "spec.json"
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write through a temporary file in the same directory and rename over the target."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    write_text_atomic(path, json.dumps(data, indent=1, sort_keys=True, allow_nan=False) + "\n")
+
+
+def read_status(run_dir: Path) -> dict | None:
+    """The run's status record, or None when there is none (never run, or killed mid-run)."""
+    try:
+        return json.loads((run_dir / STATUS_FILE).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def staging_dir(final: Path) -> Path:
+    """A fresh directory beside ``final`` where a run is built before it is renamed into place."""
+    final.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.partial-"))
+
+
+def publish(staging: Path, final: Path) -> None:
+    """Move a finished (or failed) staging directory into place, replacing only a non-done run."""
+    if final.exists():
+        old = read_status(final)
+        if old is not None and old.get("status") == "done":
+            shutil.rmtree(staging)
+            return
+        trash = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.old-"))
+        os.replace(final, trash / final.name)
+        os.replace(staging, final)
+        shutil.rmtree(trash)
+    else:
+        os.replace(staging, final)
