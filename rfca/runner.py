@@ -17,7 +17,9 @@ from . import __version__, outputs, specimen
 from .engines import get_engine
 from .engines.base import COMPLETION_MARKER, Engine, EngineProfile
 from .errors import EngineFailed, InputError, ParseError
+from .materials import Material, ModelOptions
 from .runspec import RunSpec
+from .specimen import SpecimenSpec
 from .workspace import (SPEC_FILE, STATUS_FILE, publish, read_status, staging_dir,
                         write_json_atomic, write_text_atomic)
 
@@ -79,20 +81,40 @@ def write_inputs(workdir: Path, files: dict[str, str]) -> None:
         (workdir / name).write_text(text)
 
 
-def build_specimen(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path) -> dict:
+def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions, engine: Engine,
+                   profile: EngineProfile, workdir: Path, timeout_s: float) -> dict:
     """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json)."""
-    loose = specimen.loose_layers(run.specimen)
-    files = engine.specimen_inputs(run.specimen, run.material, run.options, loose)
-    write_inputs(workdir, files)
-    execute(engine.argv(profile, "specimen.py"), workdir, run.timeout_s)
-    params = engine.specimen_params(run.specimen, run.material, run.options, loose)
-    check_outputs(workdir, engine.expected_specimen_files(), params)
+    loose = specimen.loose_layers(spec)
+    write_inputs(workdir, engine.specimen_inputs(spec, material, options, loose))
+    execute(engine.argv(profile, "specimen.py"), workdir, timeout_s)
+    check_outputs(workdir, engine.expected_specimen_files(),
+                  engine.specimen_params(spec, material, options, loose))
     packing, info = engine.read_packing(workdir)
-    summary = specimen.summarize(packing, run.specimen, info["height_m"] * 1e3)
+    summary = specimen.summarize(packing, spec, info["height_m"] * 1e3)
     summary.update(compaction_steps=info["steps"], compaction_layers=info["layers"],
-                   final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6)
+                   final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6,
+                   engine=profile.name, engine_version=profile.version)
     write_json_atomic(workdir / "specimen.json", summary)
     return summary
+
+
+def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = None,
+                     options: ModelOptions | None = None, engine_name: str = "yade",
+                     timeout_s: float = 7200.0) -> dict:
+    """Build a specimen alone into ``out`` (used to check the paper-size packings)."""
+    engine = get_engine(engine_name)
+    profile = engine.profile()
+    staging = staging_dir(Path(out))
+    try:
+        summary = build_specimen(spec, material or Material(), options or ModelOptions(), engine,
+                                 profile, staging, timeout_s)
+        write_json_atomic(staging / STATUS_FILE, {"status": "done"})
+        return summary
+    except (EngineFailed, ParseError) as exc:
+        write_json_atomic(staging / STATUS_FILE, {"status": "failed", "reason": str(exc)})
+        raise
+    finally:
+        publish(staging, Path(out))
 
 
 def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path) -> dict:
@@ -142,7 +164,8 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None) -> dict:
     write_text_atomic(staging / SPEC_FILE, json.dumps(spec_record, indent=1, sort_keys=True) + "\n")
     started = time.time()
     try:
-        build_specimen(run_spec, engine, profile, staging / "specimen")
+        build_specimen(run_spec.specimen, run_spec.material, run_spec.options, engine, profile,
+                       staging / "specimen", run_spec.timeout_s)
         result = run_test(run_spec, engine, profile, staging)
         result["wall_time_s"] = time.time() - started
         result["run_hash"] = run_spec.run_hash()

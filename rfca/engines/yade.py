@@ -44,6 +44,7 @@ CONTROLS = {
     "sigma3_tolerance": 0.01,      # consolidation: relative stress tolerance
     "sigma3_abs_tolerance_Pa": 2000.0,
     "consolidation_max_steps": 60000,
+    "seating_max_steps": 40000,
 }
 
 
@@ -69,10 +70,12 @@ class Yade:
             compaction_stress_Pa=spec.compaction_stress_MPa * MPA,
             max_fill_height_m=float(loose["fill_height_mm"].max()) * MM,
             platen_friction_rad=0.0,   # compaction is frictionless (walls and grains)
+            seating_stress_Pa=0.1 * spec.compaction_stress_MPa * MPA,
         )
         p.update({k: CONTROLS[k] for k in ("timestep_safety", "check_interval", "unbalanced_tol",
                                            "relax_steps", "compaction_step_fraction",
-                                           "compaction_dt_factor")})
+                                           "compaction_dt_factor", "servo_gain",
+                                           "servo_max_step_fraction", "seating_max_steps")})
         return p
 
     def specimen_inputs(self, spec: SpecimenSpec, material: Material, options: ModelOptions,

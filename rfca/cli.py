@@ -1,0 +1,80 @@
+"""The ``rfca`` command: argument handling only; the work is done by the modules it calls."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import __version__, runner, specimen
+from .errors import RfcaError
+from .runspec import TESTS, LoadingSpec, RunSpec
+
+
+def _run(args: argparse.Namespace) -> int:
+    spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
+    loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
+                          **({"strain_rate_per_s": args.strain_rate} if args.strain_rate else {}))
+    run_spec = RunSpec(specimen=spec, loading=loading, timeout_s=args.timeout)
+    result = runner.run(run_spec, Path(args.out))
+    keys = ("status", "E_MPa", "E_R2", "peak_MPa", "axial_strain_at_peak", "n_particles",
+            "porosity", "n_bonds_initial", "n_bonds_broken", "coordination_number",
+            "inertial_number_max", "steps", "wall_time_s")
+    print(json.dumps({k: result.get(k) for k in keys}, indent=1))
+    print(f"run directory: {args.out}")
+    return 0
+
+
+def _specimen(args: argparse.Namespace) -> int:
+    spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
+    summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout)
+    print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
+    return 0
+
+
+def _profiles(_: argparse.Namespace) -> int:
+    for p in specimen.PROFILES.values():
+        print(f"{p.name:6s} {p.scales}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rfca", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"rfca {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="one test on one specimen, into a self-describing directory")
+    run.add_argument("--test", choices=TESTS, required=True)
+    run.add_argument("-H", type=float, required=True, help="fine-aggregate fraction, in (0, 1)")
+    run.add_argument("--sigma3", type=float, default=0.0, help="confining stress, MPa (triaxial)")
+    run.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES))
+    run.add_argument("--seed", type=int, default=1)
+    run.add_argument("--strain-rate", type=float, default=None, help="axial strain rate, 1/s")
+    run.add_argument("--timeout", type=float, default=3600.0, help="engine timeout, s")
+    run.add_argument("--out", required=True)
+    run.set_defaults(func=_run)
+
+    spc = sub.add_parser("specimen", help="fill and compact a specimen only, and report it")
+    spc.add_argument("-H", type=float, required=True)
+    spc.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES))
+    spc.add_argument("--seed", type=int, default=1)
+    spc.add_argument("--timeout", type=float, default=7200.0)
+    spc.add_argument("--out", required=True)
+    spc.set_defaults(func=_specimen)
+
+    prof = sub.add_parser("profiles", help="list the specimen profiles and what each scales")
+    prof.set_defaults(func=_profiles)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except RfcaError as exc:
+        print(f"rfca: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
