@@ -26,6 +26,8 @@ def _finalize(value: object) -> str:
     """Only numbers, lists of numbers and quoted literals may reach a deck."""
     if isinstance(value, Literal):
         return value
+    if isinstance(value, jinja2.Undefined):
+        return str(value)  # StrictUndefined raises here: a missing value is an error, not a blank
     if isinstance(value, bool):
         return "True" if value else "False"
     if isinstance(value, (int, float)):

@@ -1,0 +1,234 @@
+# rfca deck for YADE: 'layered filling and compaction'
+# Rendered by rfca '0.1.0'. Rerun it by hand in this directory with
+#     unshare -rn yade -n -x 'specimen.py'
+# (unshare -rn gives YADE a private network namespace, so its built-in Python and XMLRPC
+# servers cannot be reached). Every value below is SI: m, Pa, N, kg, s, rad.
+# Exit codes: 0 done, 1 Python error, 3 the simulation produced NaN.
+import csv
+import json
+import math
+import sys
+
+P = {
+    'check_interval': 20,
+    'compaction_dt_factor': 10.0,
+    'compaction_step_fraction': 0.003,
+    'compaction_stress_Pa': 500000.0,
+    'density_kg_m3': 2500.0,
+    'ks_over_kn': 0.8333333333333334,
+    'local_damping': 0.7,
+    'max_fill_height_m': 0.01427530382490981,
+    'platen_friction_rad': 0.0,
+    'porosity': 0.16,
+    'relax_steps': 4000,
+    'rolling_resistance': False,
+    'rolling_stiffness': 0.25,
+    'rolling_strength': 0.1,
+    'seating_max_steps': 40000,
+    'seating_stress_Pa': 50000.0,
+    'servo_gain': 0.3,
+    'servo_max_step_fraction': 0.002,
+    'thickness_m': 0.001,
+    'timestep_safety': 0.5,
+    'unbalanced_tol': 0.01,
+    'wall_half_thickness_m': 0.0027,
+    'width_m': 0.012,
+    'young_coarse_Pa': 66666666.66666666,
+    'young_fine_Pa': 196078431.372549,
+}
+
+THICKNESS = P['thickness_m']      # out-of-plane thickness t: stress = force / (length * t)
+WALL_HALF = P['wall_half_thickness_m']
+FINE, COARSE = 0, 1
+
+
+def write_csv(name, header, rows):
+    with open(name, 'w', newline='') as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def read_csv(name):
+    with open(name, newline='') as f:
+        return list(csv.DictReader(f))
+
+
+def make_materials(friction_rad, cohesive):
+    """Fine and coarse grain materials (per-class stiffness) and a non-cohesive wall material."""
+    common = dict(poisson=P['ks_over_kn'], frictionAngle=friction_rad, density=P['density_kg_m3'],
+                  isCohesive=cohesive, momentRotationLaw=bool(P['rolling_resistance']),
+                  alphaKr=P['rolling_stiffness'], etaRoll=P['rolling_strength'])
+    fine = O.materials.append(CohFrictMat(young=P['young_fine_Pa'], label='fine', **common))
+    coarse = O.materials.append(CohFrictMat(young=P['young_coarse_Pa'], label='coarse', **common))
+    wall = O.materials.append(CohFrictMat(young=P['young_coarse_Pa'], poisson=P['ks_over_kn'],
+                                          frictionAngle=P['platen_friction_rad'],
+                                          density=P['density_kg_m3'], isCohesive=False,
+                                          label='wall'))
+    return {FINE: fine, COARSE: coarse}, wall
+
+
+def add_wall(center, half_extents, material):
+    """A fixed box: position is driven only through state.vel."""
+    return O.bodies.append(utils.box(center=center, extents=half_extents, fixed=True,
+                                     material=material, wire=True))
+
+
+def add_disc(x, y, r, material):
+    b = utils.sphere((x, y, 0.0), r, material=material)
+    b.state.blockedDOFs = 'zXY'   # 2D: move in the x-y plane, rotate about z only
+    return O.bodies.append(b)
+
+
+def install_engines():
+    O.engines = [
+        ForceResetter(),
+        InsertionSortCollider([Bo1_Sphere_Aabb(label='bo1'), Bo1_Box_Aabb()]),
+        InteractionLoop(
+            [Ig2_Sphere_Sphere_ScGeom6D(label='ig2'), Ig2_Box_Sphere_ScGeom6D()],
+            [Ip2_CohFrictMat_CohFrictMat_CohFrictPhys(label='ip2')],
+            [Law2_ScGeom6D_CohFrictPhys_CohesionMoment(label='law')]),
+        GlobalStiffnessTimeStepper(timestepSafetyCoefficient=P['timestep_safety'],
+                                   timeStepUpdateInterval=50, label='stepper'),
+        NewtonIntegrator(damping=P['local_damping'], label='newton'),
+    ]
+
+
+def advance(steps):
+    """Run synchronously: O.step() has no polling delay, unlike many short O.run(n, True)."""
+    for _ in range(int(steps)):
+        O.step()
+
+
+def wall_force(body_id, axis):
+    return O.forces.f(body_id)[axis]
+
+
+def wall_stiffness(body_id):
+    """Sum of normal stiffnesses of the wall's contacts (for the servo gain)."""
+    return sum(i.phys.kn for i in O.interactions.withBody(body_id) if i.isReal)
+
+
+def servo_velocity(force_error, stiffness, interval):
+    """Wall speed that removes gain * force_error / stiffness of displacement per servo interval,
+    capped at servo_max_step_fraction * r_min per step (> 0: move towards the specimen)."""
+    v_max = P['servo_max_step_fraction'] * R_MIN / O.dt
+    if stiffness > 0:
+        v = P['servo_gain'] * force_error / stiffness / (O.dt * interval)
+    else:
+        v = v_max if force_error > 0 else 0.0
+    return max(-v_max, min(v_max, v))
+
+
+def check_finite(*values):
+    if not all(math.isfinite(v) for v in values):
+        print('RFCA_NAN at iteration %d' % O.iter)
+        sys.stdout.flush()
+        sys.exit(3)
+
+
+def disc_ids():
+    return [b.id for b in O.bodies if isinstance(b.shape, Sphere)]
+
+
+
+# Layered filling and compaction (paper section 3.1): each layer's loose discs (loose.csv) are
+# dropped into a fill box above the specimen, and the top wall compacts them until the solid area
+# below it reaches the target porosity, or the wall stress reaches the compaction cap. Contacts are
+# frictionless and unbonded while compacting, so the packing can densify.
+W = P['width_m']
+loose = read_csv('loose.csv')
+layers = sorted({int(row['layer']) for row in loose})
+materials, wall_material = make_materials(0.0, False)
+tall = 4.0 * P['max_fill_height_m'] * len(layers)
+bottom = add_wall((0.5 * W, -WALL_HALF, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF), wall_material)
+top = add_wall((0.5 * W, 0.0, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF), wall_material)
+left = add_wall((-WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
+right = add_wall((W + WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
+install_engines()
+
+
+def top_face():
+    return O.bodies[top].state.pos[1] - WALL_HALF
+
+
+def top_stress():
+    return abs(wall_force(top, 1)) / (W * THICKNESS)
+
+
+def set_top(y_face):
+    O.bodies[top].state.pos = Vector3(0.5 * W, y_face + WALL_HALF, 0)
+
+
+def relax(max_steps):
+    """Let the packing settle with the walls at rest."""
+    O.bodies[top].state.vel = Vector3(0, 0, 0)
+    for _ in range(max_steps // P['check_interval']):
+        advance(P['check_interval'])
+        if utils.unbalancedForce() < P['unbalanced_tol']:
+            break
+
+
+solid_area = 0.0
+layer_log = []
+R_MIN = min(float(row['r_m']) for row in loose)
+for layer in layers:
+    rows = [row for row in loose if int(row['layer']) == layer]
+    base = top_face() if layer else 0.0
+    fill_height = float(rows[0]['fill_height_m'])
+    set_top(base + fill_height)
+    for row in rows:
+        add_disc(float(row['x_m']), base + float(row['y_m']), float(row['r_m']),
+                 materials[int(row['class'])])
+        solid_area += math.pi * float(row['r_m']) ** 2
+    target = solid_area / ((1.0 - P['porosity']) * W)
+    if layer == layers[0]:
+        # Mass scaling (YADE's densityScaling) for this geometric stage only: every disc gets the
+        # same timestep, compaction_dt_factor times the finest disc's; the test stage uses true masses.
+        O.dt = P['timestep_safety'] * utils.PWaveTimeStep()
+        stepper.targetDt = P['compaction_dt_factor'] * O.dt
+        stepper.densityScaling = True
+        newton.densityScaling = True
+    advance(1)
+    reason = 'target_porosity'
+    while top_face() > target:
+        v_max = P['compaction_step_fraction'] * R_MIN / O.dt
+        speed = min(v_max, max(0.05 * v_max, (top_face() - target) / (200 * O.dt)))
+        O.bodies[top].state.vel = Vector3(0, -speed, 0)
+        advance(P['check_interval'])
+        check_finite(top_stress())
+        if top_stress() > P['compaction_stress_Pa']:
+            relax(P['relax_steps'])   # a transient spike is not the packing's resistance
+            if top_stress() > P['compaction_stress_Pa']:
+                reason = 'stress_cap'
+                break
+    relax(P['relax_steps'])
+    layer_log.append({'layer': layer, 'target_height_m': target, 'reached_height_m': top_face(),
+                      'stop': reason, 'wall_stress_Pa': top_stress(), 'iter': O.iter})
+
+# Seat the packing at a small stress so that every disc belongs to the contact network: a packing
+# looser than its jamming point would otherwise float apart and could not be bonded.
+seating = P['seating_stress_Pa']
+for _ in range(P['seating_max_steps'] // P['check_interval']):
+    error = seating * W * THICKNESS - wall_force(top, 1)
+    O.bodies[top].state.vel = Vector3(0, -servo_velocity(error, wall_stiffness(top),
+                                                         P['check_interval']), 0)
+    advance(P['check_interval'])
+    check_finite(top_stress())
+    if abs(top_stress() - seating) < 0.05 * seating and utils.unbalancedForce() < P['unbalanced_tol']:
+        break
+O.bodies[top].state.vel = Vector3(0, 0, 0)
+discs = disc_ids()
+write_csv('packing.csv', ['id', 'class', 'x_m', 'y_m', 'r_m'],
+          [(i, FINE if O.bodies[i].material.label == 'fine' else COARSE,
+            O.bodies[i].state.pos[0], O.bodies[i].state.pos[1], O.bodies[i].shape.radius)
+           for i in discs])
+with open('packing.json', 'w') as f:
+    # width and height of the compaction box; the test decks place their platens at the discs' extent
+    json.dump({'width_m': W, 'height_m': top_face(), 'steps': O.iter,
+               'wall_stress_Pa': top_stress(), 'seating_stress_Pa': seating, 'unbalanced_force': utils.unbalancedForce(),
+               'layers': layer_log, 'engine_version': version}, f, indent=1)
+with open('echo.json', 'w') as f:
+    json.dump(P, f, indent=1, sort_keys=True)
+print('RFCA_DECK_COMPLETE')
+

@@ -1,0 +1,371 @@
+# rfca deck for YADE: 'uct test'
+# Rendered by rfca '0.1.0'. Rerun it by hand in this directory with
+#     unshare -rn yade -n -x 'uct.py'
+# (unshare -rn gives YADE a private network namespace, so its built-in Python and XMLRPC
+# servers cannot be reached). Every value below is SI: m, Pa, N, kg, s, rad.
+# Exit codes: 0 done, 1 Python error, 3 the simulation produced NaN.
+import csv
+import json
+import math
+import sys
+
+P = {
+    'bond_area_pfc2d': True,
+    'bond_cohesion_Pa': 1500000.0,
+    'bond_gap_factor': 1.02,
+    'bond_kn_over_ks': 1.2,
+    'bond_modulus_Pa': 296000000.0,
+    'bond_tensile_Pa': 300000.0,
+    'check_interval': 20,
+    'compaction_dt_factor': 10.0,
+    'compaction_step_fraction': 0.003,
+    'consolidation_max_steps': 60000,
+    'contact_kn_over_ks': 1.2,
+    'contact_modulus_Pa': 75000000.0,
+    'density_kg_m3': 2500.0,
+    'fine_stiffness_factor': 1.0,
+    'friction_rad': 0.5235987755982988,
+    'grip_height_m': 0.0027,
+    'ks_over_kn': 0.8333333333333334,
+    'local_damping': 0.7,
+    'max_axial_strain': 0.05,
+    'packing_csv': 'specimen/packing.csv',
+    'platen_friction_rad': 0.0,
+    'post_peak_drop': 0.3,
+    'record_interval': 25,
+    'relax_steps': 4000,
+    'rolling_resistance': False,
+    'rolling_stiffness': 0.25,
+    'rolling_strength': 0.1,
+    'scan_every_records': 4,
+    'seating_max_steps': 40000,
+    'servo_gain': 0.3,
+    'servo_interval': 5,
+    'servo_max_step_fraction': 0.002,
+    'sigma3_abs_tolerance_Pa': 2000.0,
+    'sigma3_Pa': 0.0,
+    'sigma3_tolerance': 0.01,
+    'snapshot_stresses_Pa': [500000.0],
+    'strain_rate_per_s': 0.2,
+    'thickness_m': 0.001,
+    'timestep_safety': 0.5,
+    'unbalanced_tol': 0.01,
+    'wall_half_thickness_m': 0.0027,
+    'young_coarse_Pa': 66666666.66666666,
+    'young_fine_Pa': 196078431.372549,
+}
+
+THICKNESS = P['thickness_m']      # out-of-plane thickness t: stress = force / (length * t)
+WALL_HALF = P['wall_half_thickness_m']
+FINE, COARSE = 0, 1
+
+
+def write_csv(name, header, rows):
+    with open(name, 'w', newline='') as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def read_csv(name):
+    with open(name, newline='') as f:
+        return list(csv.DictReader(f))
+
+
+def make_materials(friction_rad, cohesive):
+    """Fine and coarse grain materials (per-class stiffness) and a non-cohesive wall material."""
+    common = dict(poisson=P['ks_over_kn'], frictionAngle=friction_rad, density=P['density_kg_m3'],
+                  isCohesive=cohesive, momentRotationLaw=bool(P['rolling_resistance']),
+                  alphaKr=P['rolling_stiffness'], etaRoll=P['rolling_strength'])
+    fine = O.materials.append(CohFrictMat(young=P['young_fine_Pa'], label='fine', **common))
+    coarse = O.materials.append(CohFrictMat(young=P['young_coarse_Pa'], label='coarse', **common))
+    wall = O.materials.append(CohFrictMat(young=P['young_coarse_Pa'], poisson=P['ks_over_kn'],
+                                          frictionAngle=P['platen_friction_rad'],
+                                          density=P['density_kg_m3'], isCohesive=False,
+                                          label='wall'))
+    return {FINE: fine, COARSE: coarse}, wall
+
+
+def add_wall(center, half_extents, material):
+    """A fixed box: position is driven only through state.vel."""
+    return O.bodies.append(utils.box(center=center, extents=half_extents, fixed=True,
+                                     material=material, wire=True))
+
+
+def add_disc(x, y, r, material):
+    b = utils.sphere((x, y, 0.0), r, material=material)
+    b.state.blockedDOFs = 'zXY'   # 2D: move in the x-y plane, rotate about z only
+    return O.bodies.append(b)
+
+
+def install_engines():
+    O.engines = [
+        ForceResetter(),
+        InsertionSortCollider([Bo1_Sphere_Aabb(label='bo1'), Bo1_Box_Aabb()]),
+        InteractionLoop(
+            [Ig2_Sphere_Sphere_ScGeom6D(label='ig2'), Ig2_Box_Sphere_ScGeom6D()],
+            [Ip2_CohFrictMat_CohFrictMat_CohFrictPhys(label='ip2')],
+            [Law2_ScGeom6D_CohFrictPhys_CohesionMoment(label='law')]),
+        GlobalStiffnessTimeStepper(timestepSafetyCoefficient=P['timestep_safety'],
+                                   timeStepUpdateInterval=50, label='stepper'),
+        NewtonIntegrator(damping=P['local_damping'], label='newton'),
+    ]
+
+
+def advance(steps):
+    """Run synchronously: O.step() has no polling delay, unlike many short O.run(n, True)."""
+    for _ in range(int(steps)):
+        O.step()
+
+
+def wall_force(body_id, axis):
+    return O.forces.f(body_id)[axis]
+
+
+def wall_stiffness(body_id):
+    """Sum of normal stiffnesses of the wall's contacts (for the servo gain)."""
+    return sum(i.phys.kn for i in O.interactions.withBody(body_id) if i.isReal)
+
+
+def servo_velocity(force_error, stiffness, interval):
+    """Wall speed that removes gain * force_error / stiffness of displacement per servo interval,
+    capped at servo_max_step_fraction * r_min per step (> 0: move towards the specimen)."""
+    v_max = P['servo_max_step_fraction'] * R_MIN / O.dt
+    if stiffness > 0:
+        v = P['servo_gain'] * force_error / stiffness / (O.dt * interval)
+    else:
+        v = v_max if force_error > 0 else 0.0
+    return max(-v_max, min(v_max, v))
+
+
+def check_finite(*values):
+    if not all(math.isfinite(v) for v in values):
+        print('RFCA_NAN at iteration %d' % O.iter)
+        sys.stdout.flush()
+        sys.exit(3)
+
+
+def disc_ids():
+    return [b.id for b in O.bodies if isinstance(b.shape, Sphere)]
+
+
+
+# Load the compacted specimen, bond it, load it quasi-statically and record what the paper reports.
+import time
+wall_clock_start = time.time()
+packing = read_csv(P['packing_csv'])
+# Platens and walls start at the discs' extent, so loading starts from a stress-free specimen.
+X_LO = min(float(row['x_m']) - float(row['r_m']) for row in packing)
+X_HI = max(float(row['x_m']) + float(row['r_m']) for row in packing)
+Y_LO = min(float(row['y_m']) - float(row['r_m']) for row in packing)
+Y_HI = max(float(row['y_m']) + float(row['r_m']) for row in packing)
+W0, H0, X_MID, Y_MID = X_HI - X_LO, Y_HI - Y_LO, 0.5 * (X_LO + X_HI), 0.5 * (Y_LO + Y_HI)
+materials, wall_material = make_materials(P['friction_rad'], True)
+walls = {}
+
+walls['bottom'] = add_wall((X_MID, Y_LO - WALL_HALF, 0), (W0, WALL_HALF, WALL_HALF), wall_material)
+walls['top'] = add_wall((X_MID, Y_HI + WALL_HALF, 0), (W0, WALL_HALF, WALL_HALF), wall_material)
+
+first_disc = len(O.bodies)
+for row in packing:
+    add_disc(float(row['x_m']), float(row['y_m']), float(row['r_m']), materials[int(row['class'])])
+discs = list(range(first_disc, len(O.bodies)))
+R_MIN = min(O.bodies[i].shape.radius for i in discs)
+disc_class = {i: (FINE if O.bodies[i].material.label == 'fine' else COARSE) for i in discs}
+
+
+# Bonding: every disc pair closer than bond_gap_factor * (R1 + R2) gets a cohesive bond, installed
+# stress-free (unp = current overlap). Stiffness and strength follow the PFC2D parallel-bond form
+# k = E * 2 min(R) t / (R1 + R2) (docs/mapping.md); YADE keeps one stiffness for bond and contact.
+install_engines()
+O.dt = P['timestep_safety'] * utils.PWaveTimeStep()
+ip2.setCohesionNow = True
+advance(1)
+
+
+def near_pairs(factor):
+    """Disc pairs closer than factor * (R1 + R2) that do not touch, found on a grid."""
+    cell = 2.0 * factor * max(O.bodies[i].shape.radius for i in discs)
+    grid = {}
+    for i in discs:
+        p = O.bodies[i].state.pos
+        grid.setdefault((int(p[0] // cell), int(p[1] // cell)), []).append(i)
+    pairs = []
+    for (cx, cy), members in grid.items():
+        for gx in (cx - 1, cx, cx + 1):
+            for gy in (cy - 1, cy, cy + 1):
+                for j in grid.get((gx, gy), ()):
+                    for i in members:
+                        if i < j and not (O.interactions.has(i, j) and O.interactions[i, j].isReal):
+                            reach = factor * (O.bodies[i].shape.radius + O.bodies[j].shape.radius)
+                            if (O.bodies[i].state.pos - O.bodies[j].state.pos).norm() < reach:
+                                pairs.append((i, j))
+    return pairs
+
+
+# Ig2_Sphere_Sphere_ScGeom6D of YADE 2023.02a ignores interactionDetectionFactor, so the pairs
+# within the bonding gap are created explicitly (YADE creates them with the current Ip2 functors).
+ip2.setCohesionOnNewContacts = True
+for i, j in near_pairs(P['bond_gap_factor']):
+    utils.createInteraction(i, j)
+ip2.setCohesionOnNewContacts = False
+class_factor = {FINE: P['fine_stiffness_factor'], COARSE: 1.0}
+
+
+def is_disc_pair(i):
+    return i.id1 >= first_disc and i.id2 >= first_disc
+
+
+intact = set()
+for i in O.interactions:
+    if not (i.isReal and is_disc_pair(i)):
+        continue
+    r1, r2 = O.bodies[i.id1].shape.radius, O.bodies[i.id2].shape.radius
+    fa, fb = class_factor[disc_class[i.id1]], class_factor[disc_class[i.id2]]
+    shape = (2.0 * fa * fb / (fa + fb)) * 2.0 * min(r1, r2) * THICKNESS / (r1 + r2)
+    i.phys.kn = (P['contact_modulus_Pa'] + P['bond_modulus_Pa']) * shape
+    i.phys.ks = (P['contact_modulus_Pa'] / P['contact_kn_over_ks']
+                 + P['bond_modulus_Pa'] / P['bond_kn_over_ks']) * shape
+    if P['rolling_resistance']:
+        i.phys.kr = P['rolling_stiffness'] * i.phys.ks * r1 * r2
+    area = 2.0 * min(r1, r2) * THICKNESS if P['bond_area_pfc2d'] else min(r1, r2) ** 2
+    i.phys.normalAdhesion = P['bond_tensile_Pa'] * area
+    i.phys.shearAdhesion = P['bond_cohesion_Pa'] * area
+    i.phys.unp = i.geom.penetrationDepth
+    i.phys.cohesionBroken = False
+    intact.add((min(i.id1, i.id2), max(i.id1, i.id2)))
+n_bonds_initial = len(intact)
+
+
+def contact_rows():
+    rows = []
+    for i in O.interactions:
+        if not (i.isReal and is_disc_pair(i)):
+            continue
+        key = (min(i.id1, i.id2), max(i.id1, i.id2))
+        cp = i.geom.contactPoint
+        fn = i.phys.normalForce.dot(i.geom.normal)   # > 0 compression, < 0 bond in tension
+        rows.append((key[0], key[1], O.bodies[key[0]].shape.radius, O.bodies[key[1]].shape.radius,
+                     cp[0], cp[1], fn, int(key in intact)))
+    return rows
+
+
+breaks = []
+
+
+def scan_bonds(axial_strain):
+    """A bonded pair that is gone broke in tension; one flagged cohesionBroken broke in shear."""
+    state = {}
+    for i in O.interactions:
+        if i.isReal and is_disc_pair(i):
+            state[(min(i.id1, i.id2), max(i.id1, i.id2))] = i.phys.cohesionBroken
+    for key in [k for k in intact if state.get(k, True)]:
+        mode = 'tensile' if key not in state else 'shear'
+        intact.discard(key)
+        p1, p2 = O.bodies[key[0]].state.pos, O.bodies[key[1]].state.pos
+        r1, r2 = O.bodies[key[0]].shape.radius, O.bodies[key[1]].shape.radius
+        at = p1 + (p2 - p1) * (r1 / (r1 + r2))
+        breaks.append((key[0], key[1], mode, O.iter, O.time, axial_strain, at[0], at[1]))
+
+
+mean_diameter = 2.0 * sum(O.bodies[i].shape.radius for i in discs) / len(discs)
+mean_density = sum(O.bodies[i].state.mass for i in discs) / sum(
+    4.0 / 3.0 * math.pi * O.bodies[i].shape.radius ** 3 for i in discs)
+
+
+def inertial_number(pressure):
+    """I = strain rate * d * sqrt(rho / p): below 1e-3 the test is quasi-static."""
+    return P['strain_rate_per_s'] * mean_diameter * math.sqrt(mean_density / max(pressure, 1e3))
+
+
+side_band = P['grip_height_m']
+left_side = [i for i in discs if O.bodies[i].state.pos[0] - O.bodies[i].shape.radius < X_LO + side_band]
+right_side = [i for i in discs if O.bodies[i].state.pos[0] + O.bodies[i].shape.radius > X_HI - side_band]
+
+
+def mean_x(ids):
+    return sum(O.bodies[i].state.pos[0] for i in ids) / len(ids)
+
+
+side_gap0 = mean_x(right_side) - mean_x(left_side)
+
+
+def specimen_width():
+    """Free lateral boundaries: W0 plus the change in distance between the mean x of the discs in
+    the two side bands (robust to a single loose disc, unlike the outer extent)."""
+    return W0 + mean_x(right_side) - mean_x(left_side) - side_gap0
+
+
+def platen_gap():
+    return (O.bodies[walls['top']].state.pos[1] - O.bodies[walls['bottom']].state.pos[1]
+            - 2.0 * WALL_HALF)
+
+
+
+LOAD_SIGN = 1.0   # compression positive
+
+
+def measure():
+    """Axial and lateral strain (compression positive), axial and lateral stress in Pa."""
+    s_axial = 0.5 * (wall_force(walls['top'], 1) - wall_force(walls['bottom'], 1)) / (W0 * THICKNESS)
+    return (H0 - platen_gap()) / H0, (W0 - specimen_width()) / W0, s_axial, 0.0
+
+
+
+write_csv('particles.csv', ['id', 'class', 'x_m', 'y_m', 'r_m'],
+          [(i, disc_class[i], O.bodies[i].state.pos[0], O.bodies[i].state.pos[1],
+            O.bodies[i].shape.radius) for i in discs])
+snapshots = {'bonded': contact_rows()}
+pending_levels = sorted(P['snapshot_stresses_Pa'])
+ref = measure()
+curve = []
+peak_load, peak_rows, stop_reason = -float('inf'), None, 'max_axial_strain'
+
+O.bodies[walls['top']].state.vel = Vector3(0, -P['strain_rate_per_s'] * H0, 0)
+
+records = 0
+while True:
+    advance(P['record_interval'])
+    eps_a, eps_l, s_axial, s_lateral = measure()
+    eps_a, eps_l = eps_a - ref[0], eps_l - ref[1]
+    check_finite(eps_a, eps_l, s_axial, s_lateral)
+    records += 1
+    if records % P['scan_every_records'] == 0:
+        scan_bonds(eps_a)
+    load = LOAD_SIGN * (s_axial - s_lateral)
+    unbalanced = utils.unbalancedForce()
+    inertial = inertial_number(max(abs(s_axial), abs(s_lateral)))
+    curve.append((O.iter, O.time, eps_a, eps_l, s_axial, s_lateral, unbalanced, inertial,
+                  n_bonds_initial - len(intact)))
+    while pending_levels and LOAD_SIGN * s_axial >= pending_levels[0]:
+        snapshots['s%gMPa' % (pending_levels.pop(0) / 1e6)] = contact_rows()
+    if load > peak_load:
+        if load > 1.005 * peak_load or peak_rows is None:
+            peak_rows = contact_rows()
+        peak_load = load
+    elif peak_load > 0 and load < (1.0 - P['post_peak_drop']) * peak_load:
+        stop_reason = 'post_peak_drop'
+        break
+    if abs(eps_a) >= P['max_axial_strain']:
+        break
+scan_bonds(eps_a)
+snapshots['peak'] = peak_rows
+snapshots['end'] = contact_rows()
+
+write_csv('curve_raw.csv', ['iter', 'time_s', 'axial_strain', 'lateral_strain', 'sigma_axial_Pa',
+                            'sigma_lateral_Pa', 'unbalanced_force', 'inertial_number',
+                            'bonds_broken_scanned'], curve)
+write_csv('breaks_raw.csv', ['id1', 'id2', 'mode', 'iter', 'time_s', 'axial_strain', 'x_m', 'y_m'],
+          breaks)
+for label, rows in snapshots.items():
+    write_csv('contacts_raw_%s.csv' % label,
+              ['id1', 'id2', 'r1_m', 'r2_m', 'x_m', 'y_m', 'fn_N', 'bonded'], rows)
+with open('summary.json', 'w') as f:
+    json.dump({'steps': O.iter, 'timestep_s': O.dt, 'stop_reason': stop_reason,
+               'n_bonds_initial': n_bonds_initial, 'engine': 'yade', 'engine_version': version,
+               'wall_time_s': time.time() - wall_clock_start, 'width_m': W0, 'height_m': H0,
+               'snapshots': sorted(snapshots)}, f, indent=1)
+with open('echo.json', 'w') as f:
+    json.dump(P, f, indent=1, sort_keys=True)
+print('RFCA_DECK_COMPLETE')
+

@@ -1,0 +1,52 @@
+import numpy as np
+import pytest
+
+from rfca.analysis import curves
+
+
+def synthetic_curve(E=400.0, peak=1.2, soft_modulus=-2000.0, n=400):
+    """Linear to 70% of peak, a parabolic cap to the peak, then a linear drop."""
+    strain = np.linspace(0, 0.006, n)
+    eps_lin = 0.7 * peak / E
+    eps_peak = eps_lin + 2 * 0.3 * peak / E
+    load = np.where(strain <= eps_lin, E * strain,
+                    peak - 0.3 * peak * ((eps_peak - strain) / (eps_peak - eps_lin)) ** 2)
+    load = np.where(strain > eps_peak, peak + soft_modulus * (strain - eps_peak), load)
+    return strain, np.maximum(load, 0.1 * peak)
+
+
+def test_regression_modulus_recovers_the_linear_branch():
+    strain, load = synthetic_curve(E=400.0)
+    m = curves.elastic_modulus(strain, load, "regression")
+    assert m.E_MPa == pytest.approx(400.0, rel=1e-6) and m.R2 > 0.9999
+
+
+def test_tangent_and_secant_at_half_peak_on_linear_branch():
+    strain, load = synthetic_curve(E=350.0)
+    assert curves.elastic_modulus(strain, load, "tangent50").E_MPa == pytest.approx(350.0, rel=1e-6)
+    assert curves.elastic_modulus(strain, load, "secant50").E_MPa == pytest.approx(350.0, rel=0.02)
+
+
+def test_unknown_method_is_refused():
+    with pytest.raises(ValueError, match="regression, tangent50, secant50"):
+        curves.elastic_modulus(np.arange(5.0), np.arange(5.0), "chord")
+
+
+def test_peak_and_residual():
+    strain, load = synthetic_curve(peak=1.2)
+    p, s, i = curves.peak(strain, load)
+    assert p == pytest.approx(1.2, rel=1e-3) and load[i] == p and strain[i] == s
+    assert curves.residual_strength(strain, load) == pytest.approx(0.12, rel=1e-6)
+
+
+def test_brittleness_separates_a_steep_drop_from_softening():
+    strain, brittle = synthetic_curve(E=400.0, soft_modulus=-4000.0, n=6000)
+    _, soft = synthetic_curve(E=400.0, soft_modulus=-100.0, n=6000)
+    b = curves.brittleness(strain, brittle, 400.0)
+    s = curves.brittleness(strain, soft, 400.0)
+    assert b == pytest.approx(10.0, rel=0.05) and s == pytest.approx(0.25, rel=0.05)
+
+
+def test_too_few_points_give_nan_not_a_number():
+    m = curves.elastic_modulus(np.array([0.0, 1.0]), np.array([0.0, 1.0]))
+    assert np.isnan(m.E_MPa)

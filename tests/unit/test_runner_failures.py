@@ -1,0 +1,98 @@
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from rfca import runner, specimen
+from rfca.engines.base import EngineProfile
+from rfca.engines.yade import Yade
+from rfca.errors import EngineFailed, EngineNotFound
+from rfca.runspec import LoadingSpec, RunSpec
+from rfca.workspace import publish, read_status, staging_dir, write_json_atomic
+
+FAKE = Path(__file__).resolve().parents[1] / "data" / "fake_engine.py"
+
+
+class FakeYade(Yade):
+    """YADE's decks with a stand-in process: for crash, timeout and NaN handling only."""
+
+    def __init__(self, mode: str) -> None:
+        self.mode = mode
+
+    def profile(self) -> EngineProfile:
+        return EngineProfile("yade", sys.executable, "2023.02a")
+
+    def argv(self, profile, deck):
+        return [sys.executable, str(FAKE), self.mode, deck]
+
+
+def tiny_run(timeout_s=60.0) -> RunSpec:
+    return RunSpec(specimen=specimen.profile("tiny").specimen(0.3), loading=LoadingSpec(test="uct"),
+                   timeout_s=timeout_s)
+
+
+@pytest.mark.parametrize("mode, reason", [("crash", "exited with code 1"),
+                                          ("nan", "NaN"),
+                                          ("incomplete", "completion marker")])
+def test_engine_failure_marks_the_run_failed_and_keeps_the_log(tmp_path, mode, reason):
+    out = tmp_path / "run"
+    with pytest.raises(EngineFailed, match=reason) as err:
+        runner.run(tiny_run(), out, engine=FakeYade(mode))
+    status = read_status(out)
+    assert status["status"] == "failed" and reason in status["reason"]
+    assert "fake engine starting" in (out / "specimen" / "engine.log").read_text()
+    assert "fake engine starting" in err.value.log_tail
+    assert (out / "specimen" / "specimen.py").exists()   # the deck is kept to rerun by hand
+
+
+def test_timeout_kills_the_engine_and_is_reported(tmp_path):
+    out = tmp_path / "run"
+    with pytest.raises(EngineFailed, match="timeout after 1 s"):
+        runner.run(tiny_run(timeout_s=1.0), out, engine=FakeYade("hang"))
+    assert read_status(out)["reason"].startswith("timeout")
+
+
+def test_a_done_run_is_returned_without_running_the_engine(tmp_path):
+    out = tmp_path / "run"
+    run_spec = tiny_run()
+    done = dict(status="done", peak_MPa=1.0)
+    out.mkdir()
+    (out / "result.json").write_text(json.dumps(done))
+    from dataclasses import replace
+    spec_hash = replace(run_spec, engine_version="2023.02a").run_hash()
+    write_json_atomic(out / "status.json", {"status": "done", "run_hash": spec_hash})
+    # the fake engine would crash if it were started
+    assert runner.run(run_spec, out, engine=FakeYade("crash")) == done
+
+
+def test_a_failed_attempt_never_replaces_a_done_run(tmp_path):
+    final = tmp_path / "run"
+    final.mkdir()
+    (final / "result.json").write_text("{}")
+    write_json_atomic(final / "status.json", {"status": "done"})
+    staging = staging_dir(final)
+    write_json_atomic(staging / "status.json", {"status": "failed", "reason": "crash"})
+    publish(staging, final)
+    assert read_status(final)["status"] == "done"
+    assert not staging.exists()
+
+
+def test_a_directory_holding_another_run_is_refused(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    write_json_atomic(out / "status.json", {"status": "done", "run_hash": "0123"})
+    with pytest.raises(Exception, match="holds run 0123"):
+        runner.run(tiny_run(), out, engine=FakeYade("crash"))
+
+
+def test_missing_engine_names_the_install_command(monkeypatch):
+    from rfca.engines import yade
+    yade._profile.cache_clear()
+    monkeypatch.setenv("PATH", "/nonexistent")
+    try:
+        with pytest.raises(EngineNotFound, match="apt-get install -y yade"):
+            Yade().profile()
+    finally:
+        yade._profile.cache_clear()
