@@ -41,10 +41,10 @@ def test_peak_and_residual():
 
 def test_brittleness_separates_a_steep_drop_from_softening():
     strain, brittle = synthetic_curve(E=400.0, soft_modulus=-4000.0, n=6000)
-    _, soft = synthetic_curve(E=400.0, soft_modulus=-100.0, n=6000)
+    _, soft = synthetic_curve(E=400.0, soft_modulus=-200.0, n=6000)
     b = curves.brittleness(strain, brittle, 400.0)
     s = curves.brittleness(strain, soft, 400.0)
-    assert b == pytest.approx(10.0, rel=0.05) and s == pytest.approx(0.25, rel=0.05)
+    assert b == pytest.approx(10.0, rel=0.05) and s == pytest.approx(0.5, rel=0.05)
 
 
 def test_too_few_points_give_nan_not_a_number():
