@@ -54,7 +54,7 @@ class ModelOptions:
     rolling_strength: float = 0.1         # etaRoll: maximum moment = etaRoll * R * Fn
     platen_friction_deg: float = 0.0      # friction between specimen and platens or lateral walls
     fine_stiffness_factor: float = 1.0    # per-class stiffness: fine discs' moduli times this
-    bond_gap_factor: float = 1.02         # pairs closer than factor * (R1 + R2) are bonded
+    bond_gap_factor: float = 1.15         # pairs closer than factor * (R1 + R2) are bonded
 
     def __post_init__(self) -> None:
         validate.choice("bond_area_law", self.bond_area_law, BOND_AREA_LAWS)

@@ -12,7 +12,7 @@ import sys
 P = {
     'bond_area_pfc2d': True,
     'bond_cohesion_Pa': 1500000.0,
-    'bond_gap_factor': 1.02,
+    'bond_gap_factor': 1.15,
     'bond_kn_over_ks': 1.2,
     'bond_modulus_Pa': 296000000.0,
     'bond_tensile_Pa': 300000.0,
@@ -46,7 +46,7 @@ P = {
     'sigma3_Pa': 200000.0,
     'sigma3_tolerance': 0.01,
     'snapshot_stresses_Pa': [500000.0],
-    'strain_rate_per_s': 0.2,
+    'strain_rate_per_s': 0.8,
     'thickness_m': 0.001,
     'timestep_safety': 0.5,
     'unbalanced_tol': 0.01,
@@ -367,7 +367,7 @@ snapshots = {'bonded': contact_rows()}
 pending_levels = sorted(P['snapshot_stresses_Pa'])
 ref = measure()
 curve = []
-peak_load, peak_rows, stop_reason = -float('inf'), None, 'max_axial_strain'
+peak_load, peak_rows, peak_rows_load, stop_reason = -float('inf'), None, 0.0, 'max_axial_strain'
 
 servo_top = False
 O.bodies[walls['top']].state.vel = Vector3(0, -P['strain_rate_per_s'] * H0, 0)
@@ -389,8 +389,9 @@ while True:
     while pending_levels and LOAD_SIGN * s_axial >= pending_levels[0]:
         snapshots['s%gMPa' % (pending_levels.pop(0) / 1e6)] = contact_rows()
     if load > peak_load:
-        if load > 1.005 * peak_load or peak_rows is None:
-            peak_rows = contact_rows()
+        # the peak snapshot is the last one taken while rising, within 2% of the peak load
+        if peak_rows is None or load > 1.02 * peak_rows_load:
+            peak_rows, peak_rows_load = contact_rows(), load
         peak_load = load
     elif peak_load > 0 and load < (1.0 - P['post_peak_drop']) * peak_load:
         stop_reason = 'post_peak_drop'

@@ -1,0 +1,178 @@
+"""Real YADE runs on tiny specimens: the physics and the contracts of one run."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rfca import outputs, runner, specimen
+from rfca.runspec import LoadingSpec, RunSpec
+from tests.conftest import requires_yade
+
+pytestmark = [pytest.mark.engine, requires_yade]
+
+SPEC = specimen.profile("tiny").specimen(0.3, seed=1)
+BASE_RATE = LoadingSpec(test="uct").strain_rate_per_s
+RUNS = {
+    "uct": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct")),
+    "uct_again": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct")),
+    "uct_half_rate": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct",
+                                                                strain_rate_per_s=BASE_RATE / 2)),
+    "triaxial": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.2)),
+    "tension": RunSpec(specimen=SPEC, loading=LoadingSpec(test="tension")),
+}
+
+
+@pytest.fixture(scope="session")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    """Every run of this module, two at a time (one single-threaded engine per core)."""
+    root = tmp_path_factory.mktemp("yade_runs")
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futures = {name: pool.submit(runner.run, spec, root / name) for name, spec in RUNS.items()}
+        for future in futures.values():
+            future.result()
+    return {name: root / name for name in RUNS}
+
+
+def load(run_dir: Path, test: str):
+    curve = pd.read_csv(run_dir / "curve.csv")
+    result = json.loads((run_dir / "result.json").read_text())
+    strain, stress = outputs.loading_branch(curve, test)
+    return curve, result, strain, stress
+
+
+@pytest.mark.parametrize("name, test", [("uct", "uct"), ("triaxial", "triaxial"),
+                                        ("tension", "tension")])
+def test_curve_rises_peaks_and_softens(runs, name, test):
+    curve, result, strain, stress = load(runs[name], test)
+    i_peak = int(np.argmax(stress))
+    peak = stress[i_peak]
+    assert result["status"] == "done" and result["stop_reason"] == "post_peak_drop"
+    # rises: the first half of the pre-peak branch climbs steadily
+    quarter, half = np.searchsorted(strain, [0.25 * strain[i_peak], 0.5 * strain[i_peak]])
+    assert 0 < stress[quarter] < stress[half] < peak
+    # peaks inside the curve, then softens below 80% of the peak
+    assert i_peak < len(stress) - 1 and stress[-1] < 0.8 * peak
+    assert result["peak_MPa"] == pytest.approx(peak)
+    assert result["E_MPa"] > 0 and result["E_R2"] > 0.95
+
+
+@pytest.mark.parametrize("name, test", [("uct", "uct"), ("triaxial", "triaxial"),
+                                        ("tension", "tension")])
+def test_bonds_break_and_every_break_is_recorded(runs, name, test):
+    curve, result, _, _ = load(runs[name], test)
+    cracks = pd.read_csv(runs[name] / "cracks.csv")
+    assert curve["bonds_broken"].iloc[0] == 0 and curve["bonds_broken"].iloc[-1] > 0
+    assert np.all(np.diff(curve["bonds_broken"]) >= 0)
+    assert len(cracks) == result["n_bonds_broken"] == curve["bonds_broken"].iloc[-1]
+    assert set(cracks["mode"]) <= {"tensile", "shear"}
+    assert set(cracks["contact_type"]) <= {"I", "II", "III"}
+    assert (curve["bonds_broken_tensile"] + curve["bonds_broken_shear"]).equals(curve["bonds_broken"])
+    assert 0 < result["n_bonds_broken"] < result["n_bonds_initial"]
+
+
+def test_tension_breaks_mostly_in_tension_and_is_weaker_than_compression(runs):
+    _, tension, _, _ = load(runs["tension"], "tension")
+    _, uct, _, _ = load(runs["uct"], "uct")
+    assert tension["n_bonds_broken_tensile"] > tension["n_bonds_broken_shear"]
+    assert 0 < tension["peak_MPa"] < uct["peak_MPa"]
+
+
+def test_triaxial_holds_sigma3_and_is_stronger_than_uct(runs):
+    curve, tri, strain, stress = load(runs["triaxial"], "triaxial")
+    _, uct, _, _ = load(runs["uct"], "uct")
+    i_peak = int(np.argmax(stress))
+    held = curve["sigma3_MPa"].iloc[: i_peak + 1]
+    assert np.all(np.abs(held / 0.2 - 1) < 0.02), held.describe()
+    assert tri["peak_MPa"] > uct["peak_MPa"]
+
+
+def test_counts_match_eq_2_3_and_the_specimen_is_reported(runs):
+    _, result, _, _ = load(runs["uct"], "uct")
+    n_fine, n_coarse = specimen.particle_counts(SPEC)
+    assert (result["n_fine"], result["n_coarse"]) == (n_fine, n_coarse)
+    summary = json.loads((runs["uct"] / "specimen" / "specimen.json").read_text())
+    assert summary["n_fine"] == n_fine and summary["n_coarse"] == n_coarse
+    assert len(summary["layer_porosity"]) == SPEC.n_layers
+    assert summary["layer_porosity_spread"] < 0.1
+    assert summary["overlap_max_rel"] < 0.05
+    assert abs(summary["porosity"] - SPEC.porosity) < 0.03
+
+
+def test_run_directory_is_self_describing(runs):
+    d = runs["uct"]
+    for name in ("spec.json", "uct.py", "engine.log", "curve.csv", "cracks.csv", "result.json",
+                 "status.json", "contacts_bonded.csv", "contacts_peak.csv", "contacts_end.csv",
+                 "specimen/specimen.py", "specimen/loose.csv", "specimen/packing.csv"):
+        assert (d / name).exists(), name
+    result = json.loads((d / "result.json").read_text())
+    for key in ("status", "E_MPa", "peak_MPa", "axial_strain_at_peak", "n_particles", "n_fine",
+                "n_coarse", "porosity", "n_bonds_initial", "n_bonds_broken",
+                "coordination_number", "inertial_number_max", "engine", "engine_version", "seed",
+                "wall_time_s", "steps"):
+        assert key in result, key
+    contacts = pd.read_csv(d / "contacts_peak.csv")
+    assert list(contacts.columns) == ["id1", "id2", "r1_mm", "r2_mm", "x_mm", "y_mm",
+                                      "contact_type", "normal_force_N", "bonded"]
+    spec = json.loads((d / "spec.json").read_text())
+    assert RunSpec.from_dict(spec).run_hash() == spec["run_hash"]
+
+
+def test_same_seed_gives_identical_curves(runs):
+    a = (runs["uct"] / "curve.csv").read_bytes()
+    b = (runs["uct_again"] / "curve.csv").read_bytes()
+    assert a == b
+
+
+def test_loading_is_quasi_static(runs):
+    _, base, _, _ = load(runs["uct"], "uct")
+    _, half, _, _ = load(runs["uct_half_rate"], "uct")
+    assert abs(half["peak_MPa"] / base["peak_MPa"] - 1) < 0.02
+    assert base["inertial_number_max"] < 1e-3
+
+
+def _listening_ports(proc_net: str) -> set[int]:
+    ports = set()
+    for name in ("tcp", "tcp6"):
+        path = Path(proc_net) / name
+        if path.exists():
+            for line in path.read_text().splitlines()[1:]:
+                fields = line.split()
+                if fields[3] == "0A":   # TCP_LISTEN
+                    ports.add(int(fields[1].rsplit(":", 1)[1], 16))
+    return ports
+
+
+def test_engine_runs_with_no_reachable_listening_socket(tmp_path):
+    cmd = [sys.executable, "-m", "rfca.cli", "run", "--test", "triaxial", "-H", "0.3",
+           "--sigma3", "0.2", "--profile", "tiny", "--seed", "5", "--out", str(tmp_path / "run")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    seen = 0
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None and seen < 3:
+            pids = subprocess.run(["pgrep", "-f", "yade-2023|/usr/bin/yade"], capture_output=True,
+                                  text=True).stdout.split()
+            for pid in pids:
+                try:
+                    engine_ns = os.readlink(f"/proc/{pid}/ns/net")
+                except OSError:
+                    continue
+                assert engine_ns != os.readlink("/proc/self/ns/net"), "yade shares our network"
+                seen += 1
+            host_ports = _listening_ports("/proc/net")
+            assert not host_ports & {9000, 9001, 9002, 21000, 21001, 21002}, host_ports
+            time.sleep(0.5)
+    finally:
+        proc.wait(timeout=300)
+    assert seen >= 1, "no yade process was observed while the run was in progress"
+    assert proc.returncode == 0, proc.stdout.read().decode()
