@@ -113,8 +113,9 @@ def result_record(out: EngineOutputs, curve: pd.DataFrame, contacts: dict[str, p
         "n_bonds_broken_tensile": int((cracks["mode"] == "tensile").sum()),
         "n_bonds_broken_shear": int((cracks["mode"] == "shear").sum()),
         "coordination_number": coordination_number(contacts["bonded"], n),
-        "inertial_number_max": float(curve["inertial_number"].max()),
-        "unbalanced_force_max": float(curve["unbalanced_force"].max()),
+        # over the loaded part (load >= 10% of peak): near zero stress I = rate d sqrt(rho/p) diverges
+        "inertial_number_max": float(curve["inertial_number"][load >= 0.1 * peak_load].max()),
+        "unbalanced_force_max": float(curve["unbalanced_force"][load >= 0.1 * peak_load].max()),
         "stop_reason": out.summary["stop_reason"],
         "engine": out.summary["engine"],
         "engine_version": out.summary["engine_version"],

@@ -38,8 +38,8 @@ CONTROLS = {
     "compaction_dt_factor": 10.0,  # mass-scaled compaction timestep / finest disc's timestep
     "record_interval": 25,         # steps between curve records
     "scan_every_records": 4,       # bond-break scans every this many records
-    "servo_interval": 5,           # steps between servo updates of the lateral walls
-    "servo_gain": 0.3,
+    "servo_interval": 2,           # steps between servo updates of the lateral walls
+    "servo_gain": 0.5,
     "servo_max_step_fraction": 0.002,
     "sigma3_tolerance": 0.01,      # consolidation: relative stress tolerance
     "sigma3_abs_tolerance_Pa": 2000.0,

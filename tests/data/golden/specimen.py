@@ -26,7 +26,7 @@ P = {
     'rolling_strength': 0.1,
     'seating_max_steps': 40000,
     'seating_stress_Pa': 50000.0,
-    'servo_gain': 0.3,
+    'servo_gain': 0.5,
     'servo_max_step_fraction': 0.002,
     'thickness_m': 0.001,
     'timestep_safety': 0.5,
