@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from . import __version__, runner, specimen
+from .analysis import study
 from .errors import RfcaError
 from .runspec import TESTS, LoadingSpec, RunSpec
 
@@ -29,6 +30,32 @@ def _specimen(args: argparse.Namespace) -> int:
     spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
     summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
+    return 0
+
+
+def _fit(args: argparse.Namespace) -> int:
+    table = study.load_results(Path(args.path))
+    fits = study.fit_results(table)
+    out = Path(args.out) if args.out else (Path(args.path) if Path(args.path).is_dir()
+                                            else Path(args.path).parent) / "fits.json"
+    out.write_text(study.as_json(fits))
+    print(study.summary_text(fits))
+    print(f"wrote {out}")
+    return 0
+
+
+def _contacts(args: argparse.Namespace) -> int:
+    run_dir = Path(args.run_dir)
+    evolution, macro, broken = study.run_statistics(run_dir)
+    evolution.to_csv(run_dir / "contact_stats.csv", index=False)
+    broken.to_csv(run_dir / "broken_bonds_vs_strain.csv", index=False)
+    (run_dir / "crack_stats.json").write_text(json.dumps(macro, indent=1) + "\n")
+    cols = ["label", "axial_strain", "n_contacts", "coordination_number", "n_type_I", "n_type_II",
+            "n_type_III", "force_share_type_I", "force_share_type_II", "force_share_type_III"]
+    print(evolution[cols].to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    print(f"macro-crack: {macro['kind']}, orientation {macro['orientation_deg']} deg from "
+          f"horizontal, elongation {macro['elongation']}, {macro['n_cracks']} broken bonds")
+    print(f"wrote contact_stats.csv, broken_bonds_vs_strain.csv, crack_stats.json in {run_dir}")
     return 0
 
 
@@ -61,6 +88,17 @@ def build_parser() -> argparse.ArgumentParser:
     spc.add_argument("--timeout", type=float, default=7200.0)
     spc.add_argument("--out", required=True)
     spc.set_defaults(func=_specimen)
+
+    fit = sub.add_parser("fit", help="Mohr-Coulomb per H and the relations E(H, sigma3), c(H), "
+                         "phi(H) from a campaign directory or a CSV (fine_fraction, sigma3_MPa, "
+                         "peak_MPa[, E_MPa, seed])")
+    fit.add_argument("path")
+    fit.add_argument("--out", default=None, help="fits.json path (default: beside the input)")
+    fit.set_defaults(func=_fit)
+
+    con = sub.add_parser("contacts", help="contact-type and crack statistics of one run directory")
+    con.add_argument("run_dir")
+    con.set_defaults(func=_contacts)
 
     prof = sub.add_parser("profiles", help="list the specimen profiles and what each scales")
     prof.set_defaults(func=_profiles)

@@ -363,7 +363,7 @@ for _ in range(P['consolidation_max_steps'] // P['record_interval']):
 write_csv('particles.csv', ['id', 'class', 'x_m', 'y_m', 'r_m'],
           [(i, disc_class[i], O.bodies[i].state.pos[0], O.bodies[i].state.pos[1],
             O.bodies[i].shape.radius) for i in discs])
-snapshots = {'bonded': contact_rows()}
+snapshots, snapshot_strain = {'bonded': contact_rows()}, {'bonded': 0.0}
 pending_levels = sorted(P['snapshot_stresses_Pa'])
 ref = measure()
 curve = []
@@ -387,11 +387,12 @@ while True:
     curve.append((O.iter, O.time, eps_a, eps_l, s_axial, s_lateral, unbalanced, inertial,
                   n_bonds_initial - len(intact)))
     while pending_levels and LOAD_SIGN * s_axial >= pending_levels[0]:
-        snapshots['s%gMPa' % (pending_levels.pop(0) / 1e6)] = contact_rows()
+        label = 's%gMPa' % (pending_levels.pop(0) / 1e6)
+        snapshots[label], snapshot_strain[label] = contact_rows(), eps_a
     if load > peak_load:
         # the peak snapshot is the last one taken while rising, within 2% of the peak load
         if peak_rows is None or load > 1.02 * peak_rows_load:
-            peak_rows, peak_rows_load = contact_rows(), load
+            peak_rows, peak_rows_load, snapshot_strain['peak'] = contact_rows(), load, eps_a
         peak_load = load
     elif peak_load > 0 and load < (1.0 - P['post_peak_drop']) * peak_load:
         stop_reason = 'post_peak_drop'
@@ -400,7 +401,7 @@ while True:
         break
 scan_bonds(eps_a)
 snapshots['peak'] = peak_rows
-snapshots['end'] = contact_rows()
+snapshots['end'], snapshot_strain['end'] = contact_rows(), eps_a
 
 write_csv('curve_raw.csv', ['iter', 'time_s', 'axial_strain', 'lateral_strain', 'sigma_axial_Pa',
                             'sigma_lateral_Pa', 'unbalanced_force', 'inertial_number',
@@ -414,7 +415,7 @@ with open('summary.json', 'w') as f:
     json.dump({'steps': O.iter, 'timestep_s': O.dt, 'stop_reason': stop_reason,
                'n_bonds_initial': n_bonds_initial, 'engine': 'yade', 'engine_version': version,
                'wall_time_s': time.time() - wall_clock_start, 'width_m': W0, 'height_m': H0,
-               'snapshots': sorted(snapshots)}, f, indent=1)
+               'snapshots': sorted(snapshots), 'snapshot_strain': snapshot_strain}, f, indent=1)
 with open('echo.json', 'w') as f:
     json.dump(P, f, indent=1, sort_keys=True)
 print('RFCA_DECK_COMPLETE')

@@ -1,0 +1,149 @@
+"""From a results table (any source: rfca runs, lab, another DEM code) to fits.json."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..errors import InputError, UntrustedFit
+from . import mohr_coulomb, relations
+
+REQUIRED = ("fine_fraction", "sigma3_MPa", "peak_MPa")
+MIN_R2 = 0.8   # below this a fit is reported as untrusted, with its numbers withheld
+
+
+def load_results(path: Path) -> pd.DataFrame:
+    """A results table from a CSV, a campaign directory (results.csv) or a tree of run directories."""
+    path = Path(path)
+    if path.is_file():
+        df = pd.read_csv(path, comment="#")
+    elif (path / "results.csv").exists():
+        df = pd.read_csv(path / "results.csv")
+    elif path.is_dir():
+        records = [json.loads(p.read_text()) for p in sorted(path.rglob("result.json"))]
+        if not records:
+            raise InputError("path", str(path), "a CSV file, a campaign directory or a directory "
+                             "holding run directories with result.json")
+        df = pd.DataFrame(records)
+    else:
+        raise InputError("path", str(path), "an existing CSV file or directory")
+    return check_table(df, where=str(path))
+
+
+def check_table(df: pd.DataFrame, where: str = "results") -> pd.DataFrame:
+    missing = [c for c in REQUIRED if c not in df.columns]
+    if missing:
+        raise InputError("columns", sorted(df.columns),
+                         f"a table with columns {', '.join(REQUIRED)} (missing: {', '.join(missing)})",
+                         where)
+    if "status" in df.columns:
+        df = df[df["status"] == "done"]
+    if "test" in df.columns:
+        df = df[df["test"] != "tension"]
+    bad = df[list(REQUIRED)].isna().any(axis=1)
+    if bad.any():
+        raise InputError("rows", [int(i) for i in df.index[bad]],
+                         f"finite values in {', '.join(REQUIRED)} (NaN or empty cells found)", where)
+    return df.reset_index(drop=True)
+
+
+def _trusted(fit_dict: dict, r2: float, label: str, warnings: list[str]) -> dict:
+    if not (math.isfinite(r2) and r2 >= MIN_R2):
+        warnings.append(f"{label}: R2 = {r2:.3f} is below {MIN_R2}; its coefficients are withheld")
+        return {"error": f"untrusted fit: R2 = {r2:.3f} < {MIN_R2}", "R2": r2}
+    return fit_dict
+
+
+def fit_results(df: pd.DataFrame) -> dict:
+    """Mohr-Coulomb per H, then E(H, sigma3), c(H) and phi(H) with the registered default forms."""
+    df = check_table(df)
+    warnings: list[str] = []
+    per_h = []
+    for h, group in df.groupby("fine_fraction"):
+        try:
+            fit = mohr_coulomb.fit(group["sigma3_MPa"], group["peak_MPa"])
+            per_h.append(dict(fine_fraction=float(h), **_trusted(fit.to_dict(), fit.R2,
+                                                                 f"Mohr-Coulomb at H = {h:g}",
+                                                                 warnings)))
+        except UntrustedFit as exc:
+            warnings.append(f"Mohr-Coulomb at H = {h:g}: {exc}")
+            per_h.append({"fine_fraction": float(h), "error": str(exc)})
+    fits = {"mohr_coulomb": per_h, "relations": {}, "warnings": warnings}
+    good = pd.DataFrame([r for r in per_h if "error" not in r])
+    data = {"c_MPa": good, "phi_deg": good}
+    if "E_MPa" in df.columns:
+        data["E_MPa"] = df.dropna(subset=["E_MPa"])
+    for quantity, table in data.items():
+        form = relations.FORMS[relations.DEFAULT_FORMS[quantity]]
+        try:
+            if table.empty:
+                raise UntrustedFit("no trusted points to fit")
+            X = tuple(table[v].to_numpy(float) for v in form.variables)
+            rel = relations.fit(form.name, X, table[quantity].to_numpy(float))
+            fits["relations"][quantity] = _trusted(rel.to_dict(), rel.R2, f"{quantity} {form.name}",
+                                                   warnings)
+        except UntrustedFit as exc:
+            warnings.append(f"{quantity} ({form.name}): {exc}")
+            fits["relations"][quantity] = {"form": form.name, "error": str(exc)}
+    return fits
+
+
+def summary_text(fits: dict) -> str:
+    """A readable summary of fits.json."""
+    lines = ["Mohr-Coulomb per fine fraction H (sigma1 = sigma_c + K sigma3):",
+             f"  {'H':>5} {'sigma_c_MPa':>14} {'K':>12} {'R2':>6} {'c_MPa':>14} {'phi_deg':>13}"]
+    for r in fits["mohr_coulomb"]:
+        if "error" in r:
+            lines.append(f"  {r['fine_fraction']:5.2f}  not fitted: {r['error']}")
+        else:
+            lines.append(f"  {r['fine_fraction']:5.2f} {r['sigma_c_MPa']:7.3f} ± {r['sigma_c_MPa_se']:<5.3f}"
+                         f"{r['K']:6.2f} ± {r['K_se']:<4.2f}{r['R2']:6.3f} "
+                         f"{r['c_MPa']:6.3f} ± {r['c_MPa_se']:<5.3f}{r['phi_deg']:6.1f} ± "
+                         f"{r['phi_deg_se']:<4.1f}")
+    for quantity, rel in fits["relations"].items():
+        if "error" in rel:
+            lines.append(f"{quantity}: not fitted: {rel['error']}")
+            continue
+        params = ", ".join(f"{k} = {v:.4g} ± {rel['params_se'][k]:.2g}" for k, v in rel["params"].items())
+        lines.append(f"{quantity}: {rel['equation']}\n  {params}; R2 = {rel['R2']:.3f}, "
+                     f"AICc = {rel['AICc']:.1f}")
+        for name, (lo, hi) in rel["intervals_95"].items():
+            lines.append(f"  {name} 95% interval: [{lo:.3f}, {hi:.3f}]")
+        if rel["simpler_form_as_good"]:
+            lines.append(f"  note: the simpler form {rel['simpler_form_as_good']} does as well by AICc")
+    if fits["warnings"]:
+        lines.append("Warnings:")
+        lines.extend(f"  - {w}" for w in fits["warnings"])
+    return "\n".join(lines)
+
+
+def as_json(fits: dict) -> str:
+    """fits.json text: NaN and infinities become null (JSON has neither)."""
+    def clean(o):
+        if isinstance(o, dict):
+            return {k: clean(v) for k, v in o.items()}
+        if isinstance(o, (list, tuple)):
+            return [clean(v) for v in o]
+        if isinstance(o, (float, np.floating)):
+            return float(o) if math.isfinite(o) else None
+        if isinstance(o, np.integer):
+            return int(o)
+        return o
+    return json.dumps(clean(fits), indent=1) + "\n"
+
+
+def run_statistics(run_dir: Path) -> tuple[pd.DataFrame, dict, pd.DataFrame]:
+    """Contact-network evolution, macro-crack summary and broken bonds versus strain of one run."""
+    from . import contacts as contact_stats, cracks as crack_stats
+    run_dir = Path(run_dir)
+    result = json.loads((run_dir / "result.json").read_text())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    strains = summary["snapshot_strain"]
+    snapshots = {label: pd.read_csv(run_dir / f"contacts_{label}.csv") for label in strains}
+    evolution = contact_stats.evolution(snapshots, strains, result["n_particles"])
+    cracks = pd.read_csv(run_dir / "cracks.csv")
+    macro = crack_stats.macro_crack(cracks, summary["width_m"] * 1e3, summary["height_m"] * 1e3)
+    return evolution, macro, crack_stats.broken_versus_strain(cracks)

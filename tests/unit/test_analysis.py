@@ -1,0 +1,180 @@
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rfca import cli
+from rfca.analysis import contacts, cracks, mohr_coulomb, relations, study
+from rfca.errors import InputError, UntrustedFit
+from tests.conftest import reference_csv
+
+SIGMA3 = np.array([0.0, 0.2, 0.4, 0.6, 0.8])
+
+
+def test_table_5_c_and_phi_follow_from_sigma_c_and_K():
+    t5 = reference_csv("dem_mohr_coulomb.csv")
+    for _, row in t5.iterrows():
+        c, phi = mohr_coulomb.strength_parameters(row.sigma_c_MPa, row.K)
+        # to the printed rounding (the last digit of c may differ by one from rounding of K)
+        assert abs(c - row.c_MPa) <= 0.0015 and round(phi, 1) == row.phi_deg, row.H
+
+
+def test_mohr_coulomb_fit_recovers_known_line_with_replicates():
+    rng = np.random.default_rng(1)
+    s3 = np.repeat(SIGMA3, 3)                       # three seeds per level
+    s1 = 1.66 + 3.96 * s3 + rng.normal(0, 0.02, s3.size)
+    fit = mohr_coulomb.fit(s3, s1)
+    assert fit.n_points == 15 and fit.n_sigma3_levels == 5
+    assert fit.sigma_c_MPa == pytest.approx(1.66, abs=3 * fit.sigma_c_MPa_se)
+    assert fit.K == pytest.approx(3.96, abs=3 * fit.K_se)
+    assert fit.c_MPa == pytest.approx(0.418, abs=3 * fit.c_MPa_se)
+    assert fit.phi_deg == pytest.approx(36.6, abs=3 * fit.phi_deg_se)
+    assert fit.R2 > 0.99
+
+
+def test_propagated_errors_match_a_monte_carlo():
+    rng = np.random.default_rng(2)
+    s3 = np.repeat(SIGMA3, 2)
+    truth = 1.5 + 4.3 * s3
+    fits = [mohr_coulomb.fit(s3, truth + rng.normal(0, 0.05, s3.size)) for _ in range(400)]
+    one = fits[0]
+    assert np.std([f.c_MPa for f in fits]) == pytest.approx(one.c_MPa_se, rel=0.3)
+    assert np.std([f.phi_deg for f in fits]) == pytest.approx(one.phi_deg_se, rel=0.3)
+
+
+def test_too_few_sigma3_levels_is_an_error_not_a_number():
+    with pytest.raises(UntrustedFit, match="2 distinct sigma3 level"):
+        mohr_coulomb.fit([0.0, 0.0, 0.4, 0.4], [1.0, 1.1, 2.5, 2.6])
+
+
+def test_K_not_above_one_is_an_error():
+    with pytest.raises(UntrustedFit, match="K = .* <= 1"):
+        mohr_coulomb.fit(SIGMA3, 2.0 + 0.5 * SIGMA3)
+
+
+def test_eq4_coefficients_recovered_from_noisy_points():
+    h, s3 = np.meshgrid(np.arange(1, 8) / 10, SIGMA3)
+    h, s3 = h.ravel(), s3.ravel()
+    truth = dict(a1=8.54, a2=0.33, a3=24.34, a4=-1.64, a5=366.63)
+    e = relations.FORMS["eq4"].func((h, s3), *truth.values())
+    e += np.random.default_rng(3).normal(0, 1.0, e.size)
+    fit = relations.fit("eq4", (h, s3), e)
+    assert fit.n_points == 35 and fit.R2 >= 0.99
+    for name, value in truth.items():
+        assert fit.params[name] == pytest.approx(value, abs=3 * fit.params_se[name] + 1e-9), name
+
+
+def test_eq7_from_table_5_cohesion():
+    t5 = reference_csv("dem_mohr_coulomb.csv")
+    fit = relations.fit("linear_c_MPa", (t5.H.to_numpy(),), t5.c_MPa.to_numpy())
+    assert fit.params["slope"] == pytest.approx(0.322, abs=0.002)
+    assert fit.params["intercept"] == pytest.approx(0.332, abs=0.002)
+
+
+def test_eq8_breakpoint_found_from_table_5_with_interval():
+    t5 = reference_csv("dem_mohr_coulomb.csv")
+    fit = relations.fit("piecewise_phi_deg", (t5.H.to_numpy(),), t5.phi_deg.to_numpy())
+    lo, hi = fit.intervals["breakpoint_H"]
+    assert fit.params["breakpoint_H"] == pytest.approx(0.2, abs=0.02)
+    assert lo <= 0.2 <= hi and hi - lo < 0.2
+    assert fit.params["slope_below"] == pytest.approx(-35.858, rel=0.05)
+    assert fit.params["slope_above"] == pytest.approx(16.325, rel=0.05)
+
+
+def test_a_user_form_can_be_registered_and_simpler_forms_are_named():
+    relations.register(relations.Form(
+        "cubic_c_MPa", "c_MPa", ("fine_fraction",), ("a", "b", "c", "d"),
+        lambda X, a, b, c, d: a * X[0] ** 3 + b * X[0] ** 2 + c * X[0] + d,
+        lambda X, y: [0, 0, 0, float(np.mean(y))], "c = a H^3 + b H^2 + c H + d"))
+    try:
+        h = np.linspace(0.1, 0.7, 12)
+        y = 0.322 * h + 0.332 + np.random.default_rng(4).normal(0, 0.003, h.size)
+        fit = relations.fit("cubic_c_MPa", (h,), y)
+        assert fit.simpler_form_as_good == "linear_c_MPa"
+    finally:
+        del relations.FORMS["cubic_c_MPa"]
+
+
+def test_relation_over_a_single_H_is_an_error():
+    with pytest.raises(UntrustedFit, match="two distinct H"):
+        relations.fit("linear_c_MPa", (np.full(4, 0.3),), np.array([0.4, 0.41, 0.39, 0.4]))
+
+
+def _table5_results() -> pd.DataFrame:
+    t5 = reference_csv("dem_mohr_coulomb.csv")
+    rows = [dict(fine_fraction=r.H, sigma3_MPa=s, peak_MPa=r.sigma_c_MPa + r.K * s,
+                 E_MPa=relations.FORMS["eq4"].func((r.H, s), 8.54, 0.33, 24.34, -1.64, 366.63))
+            for _, r in t5.iterrows() for s in SIGMA3]
+    return pd.DataFrame(rows)
+
+
+def test_fit_command_on_a_plain_csv(tmp_path, capsys):
+    csv = tmp_path / "lab.csv"
+    _table5_results().to_csv(csv, index=False)
+    assert cli.main(["fit", str(csv)]) == 0
+    fits = json.loads((tmp_path / "fits.json").read_text())
+    first = fits["mohr_coulomb"][0]
+    for key in ("c_MPa", "phi_deg", "sigma_c_MPa", "K", "R2", "c_MPa_se", "phi_deg_se"):
+        assert key in first
+    assert first["c_MPa"] == pytest.approx(0.359, abs=0.002)
+    assert fits["relations"]["phi_deg"]["params"]["breakpoint_H"] == pytest.approx(0.2, abs=0.02)
+    assert "Mohr-Coulomb" in capsys.readouterr().out
+
+
+def test_missing_columns_and_nan_are_clear_errors():
+    with pytest.raises(InputError, match="missing: peak_MPa"):
+        study.check_table(pd.DataFrame({"fine_fraction": [0.1], "sigma3_MPa": [0.0]}))
+    df = _table5_results()
+    df.loc[3, "peak_MPa"] = float("nan")
+    with pytest.raises(InputError, match="NaN"):
+        study.check_table(df)
+
+
+def test_untrusted_mohr_coulomb_fit_withholds_numbers():
+    df = _table5_results()
+    df = df[df.fine_fraction == 0.1].copy()
+    df["peak_MPa"] = [3.0, 1.0, 4.0, 1.5, 3.5]       # scatter: R2 far below 0.8
+    fits = study.fit_results(df)
+    assert "error" in fits["mohr_coulomb"][0] and "c_MPa" not in fits["mohr_coulomb"][0]
+    assert fits["warnings"]
+
+
+def test_contact_statistics_types_shares_and_coordination():
+    df = pd.DataFrame({"contact_type": ["I", "I", "II", "III", "III"],
+                       "normal_force_N": [4.0, 2.0, 2.0, 2.0, -1.0],
+                       "bonded": [True, True, False, True, True]})
+    s = contacts.contact_statistics(df, n_particles=4)
+    assert s["n_contacts"] == 4 and s["n_bonds_in_tension"] == 1
+    assert s["coordination_number"] == pytest.approx(2.0)
+    assert s["force_share_type_I"] == pytest.approx(0.6) and s["n_type_III"] == 1
+
+
+@pytest.mark.parametrize("shape, kind", [("vertical", "axial splitting"), ("inclined", "shear"),
+                                         ("uniform", "diffuse")])
+def test_macro_crack_orientation_and_kind(shape, kind):
+    rng = np.random.default_rng(5)
+    t = rng.uniform(0, 1, 300)
+    if shape == "vertical":
+        x, y = 25 + rng.normal(0, 0.5, 300), 100 * t
+    elif shape == "inclined":   # a band at 60 degrees from horizontal across a 50 x 100 specimen
+        s = 80 * t
+        x = 10 + s * math.cos(math.radians(60)) + rng.normal(0, 0.5, 300)
+        y = 10 + s * math.sin(math.radians(60)) + rng.normal(0, 0.5, 300)
+    else:
+        x, y = rng.uniform(0, 50, 300), rng.uniform(0, 100, 300)
+    m = cracks.macro_crack(pd.DataFrame({"x_mm": x, "y_mm": y}), 50, 100)
+    assert m["kind"] == kind
+    if shape == "inclined":
+        assert m["orientation_deg"] == pytest.approx(60, abs=3)
+    if shape == "vertical":
+        assert m["orientation_deg"] == pytest.approx(90, abs=3)
+
+
+def test_broken_versus_strain_is_cumulative_by_mode_and_type():
+    df = pd.DataFrame({"axial_strain": [0.001, 0.002, 0.003], "mode": ["tensile", "shear", "tensile"],
+                       "contact_type": ["I", "III", "III"]})
+    table = cracks.broken_versus_strain(df, n_points=4)
+    assert list(table["broken"]) == [0, 1, 2, 3]
+    assert table["broken_tensile"].iloc[-1] == 2 and table["broken_III"].iloc[-1] == 2
