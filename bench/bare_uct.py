@@ -8,8 +8,12 @@ P = json.load(open('echo.json'))
 rows = list(csv.DictReader(open('specimen/packing.csv')))
 common = dict(poisson=P['ks_over_kn'], frictionAngle=P['friction_rad'], density=P['density_kg_m3'],
               isCohesive=True)
-mats = [O.materials.append(CohFrictMat(young=P['young_fine_Pa'], **common)),
-        O.materials.append(CohFrictMat(young=P['young_coarse_Pa'], **common))]
+# YADE's own bond strengths (cohesion * min(R)^2), scaled to the same bond forces for mean radii
+r_mean = {c: sum(float(r['r_m']) for r in rows if r['class'] == c) / max(1, sum(r['class'] == c for r in rows))
+          for c in ('0', '1')}
+mats = [O.materials.append(CohFrictMat(young=P[k], normalCohesion=P['bond_tensile_Pa'] * 2 * P['thickness_m'] / r_mean[c],
+                                       shearCohesion=P['bond_cohesion_Pa'] * 2 * P['thickness_m'] / r_mean[c], **common))
+        for k, c in (('young_fine_Pa', '0'), ('young_coarse_Pa', '1'))]
 wall = O.materials.append(CohFrictMat(young=P['young_coarse_Pa'], poisson=P['ks_over_kn'],
                                       frictionAngle=0, isCohesive=False))
 x = [float(r['x_m']) for r in rows]; y = [float(r['y_m']) for r in rows]; rad = [float(r['r_m']) for r in rows]
@@ -36,6 +40,9 @@ for r in csv.DictReader(open('contacts_raw_bonded.csv')):   # the deck's bonds, 
     if not (O.interactions.has(i, j) and O.interactions[i, j].isReal):
         utils.createInteraction(i, j)
 ip2.setCohesionOnNewContacts = False
+for i in O.interactions:   # bonds stress-free at creation, as in the deck
+    if i.isReal:
+        i.phys.unp = i.geom.penetrationDepth
 O.bodies[top].state.vel = Vector3(0, -P['strain_rate_per_s'] * (yhi - ylo), 0)
 t0 = time.time()
 O.run(steps, True)

@@ -37,7 +37,7 @@ CONTROLS = {
     "compaction_step_fraction": 0.003,   # top wall moves at most this * r_min per step
     "compaction_dt_factor": 10.0,  # mass-scaled compaction timestep / finest disc's timestep
     "record_interval": 25,         # steps between curve records
-    "scan_every_records": 4,       # bond-break scans every this many records
+    "scan_every_records": 8,       # bond-break scans every this many records
     "servo_interval": 2,           # steps between servo updates of the lateral walls
     "servo_gain": 0.5,
     "servo_max_step_fraction": 0.002,

@@ -6,8 +6,6 @@ import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,27 +18,7 @@ from tests.conftest import requires_yade
 
 pytestmark = [pytest.mark.engine, requires_yade]
 
-SPEC = specimen.profile("tiny").specimen(0.3, seed=1)
-BASE_RATE = LoadingSpec(test="uct").strain_rate_per_s
-RUNS = {
-    "uct": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct")),
-    "uct_again": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct")),
-    "uct_half_rate": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct",
-                                                                strain_rate_per_s=BASE_RATE / 2)),
-    "triaxial": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.2)),
-    "tension": RunSpec(specimen=SPEC, loading=LoadingSpec(test="tension")),
-}
-
-
-@pytest.fixture(scope="session")
-def runs(tmp_path_factory) -> dict[str, Path]:
-    """Every run of this module, two at a time (one single-threaded engine per core)."""
-    root = tmp_path_factory.mktemp("yade_runs")
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        futures = {name: pool.submit(runner.run, spec, root / name) for name, spec in RUNS.items()}
-        for future in futures.values():
-            future.result()
-    return {name: root / name for name in RUNS}
+from tests.engine.conftest import SPEC
 
 
 def load(run_dir: Path, test: str):

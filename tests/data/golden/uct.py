@@ -37,7 +37,7 @@ P = {
     'rolling_resistance': False,
     'rolling_stiffness': 0.25,
     'rolling_strength': 0.1,
-    'scan_every_records': 4,
+    'scan_every_records': 8,
     'seating_max_steps': 40000,
     'servo_gain': 0.5,
     'servo_interval': 2,
@@ -341,8 +341,9 @@ while True:
         label = 's%gMPa' % (pending_levels.pop(0) / 1e6)
         snapshots[label], snapshot_strain[label] = contact_rows(), eps_a
     if load > peak_load:
-        # the peak snapshot is the last one taken while rising, within 2% of the peak load
-        if peak_rows is None or load > 1.02 * peak_rows_load:
+        # the peak snapshot is the last one taken while rising, within 2% of the peak load; no
+        # bond breaks far below the peak, so snapshots wait for the first break (they are costly)
+        if peak_rows is None or (load > 1.02 * peak_rows_load and len(intact) < n_bonds_initial):
             peak_rows, peak_rows_load, snapshot_strain['peak'] = contact_rows(), load, eps_a
         peak_load = load
     elif peak_load > 0 and load < (1.0 - P['post_peak_drop']) * peak_load:

@@ -1,0 +1,41 @@
+"""Every real tiny run the engine tests need, run once per session, two at a time."""
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from rfca import runner, specimen
+from rfca.runspec import LoadingSpec, RunSpec
+
+SPEC = specimen.profile("tiny").specimen(0.3, seed=1)
+BASE_RATE = LoadingSpec(test="uct").strain_rate_per_s
+
+
+def _tiny(h: float, loading: LoadingSpec) -> RunSpec:
+    return RunSpec(specimen=specimen.profile("tiny").specimen(h, seed=1), loading=loading)
+
+
+RUNS = {
+    "uct": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct")),
+    "uct_again": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct")),
+    "uct_half_rate": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct",
+                                                                strain_rate_per_s=BASE_RATE / 2)),
+    "triaxial": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.2)),
+    "triaxial_0": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.0)),
+    "triaxial_0.4": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.4)),
+    "tension": RunSpec(specimen=SPEC, loading=LoadingSpec(test="tension")),
+    "uct_H0.1": _tiny(0.1, LoadingSpec(test="uct")),
+    "uct_H0.7": _tiny(0.7, LoadingSpec(test="uct")),
+}
+
+
+@pytest.fixture(scope="session")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("yade_runs")
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futures = [pool.submit(runner.run, spec, root / name) for name, spec in RUNS.items()]
+        for future in futures:
+            future.result()
+    return {name: root / name for name in RUNS}
