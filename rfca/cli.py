@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from . import __version__, runner, specimen
@@ -59,6 +60,37 @@ def _contacts(args: argparse.Namespace) -> int:
     return 0
 
 
+def _campaign(args: argparse.Namespace) -> int:
+    from . import campaign as campaign_file, executor
+    camp = campaign_file.load(Path(args.file))
+    started = time.time()
+    table = executor.run_campaign(camp, Path(args.out), scheduler=args.scheduler,
+                                  workers=args.workers, progress=args.progress)
+    counts = table["status"].value_counts().to_dict()
+    if args.progress != "quiet":
+        print(f"campaign {camp.name}: {len(table)} runs, {counts.get('done', 0)} done, "
+              f"{counts.get('failed', 0)} failed, {time.time() - started:.0f} s; "
+              f"results in {Path(args.out) / 'results.csv'}")
+    return 0 if counts.get("failed", 0) == 0 else 1
+
+
+def _status(args: argparse.Namespace) -> int:
+    from . import results
+    out = Path(args.dir)
+    specs = results.read_plan(out)
+    counts: dict[str, int] = {}
+    for spec in specs:
+        state, reason = results.run_state(out, spec.run_hash())
+        counts[state] = counts.get(state, 0) + 1
+        if args.verbose or state in ("failed", "running"):
+            ld = spec.loading
+            print(f"{state:8s} {spec.run_hash()}  {ld.test:9s} H={spec.specimen.fine_fraction:<5g} "
+                  f"sigma3={ld.sigma3_MPa:<4g} MPa seed={spec.specimen.seed}"
+                  + (f"  reason: {reason}" if reason else ""))
+    print(", ".join(f"{counts.get(k, 0)} {k}" for k in ("done", "failed", "running", "pending")))
+    return 0
+
+
 def _profiles(_: argparse.Namespace) -> int:
     for p in specimen.PROFILES.values():
         print(f"{p.name:6s} {p.scales}")
@@ -99,6 +131,21 @@ def build_parser() -> argparse.ArgumentParser:
     con = sub.add_parser("contacts", help="contact-type and crack statistics of one run directory")
     con.add_argument("run_dir")
     con.set_defaults(func=_contacts)
+
+    camp = sub.add_parser("campaign", help="run a campaign file (resumable), then fit and report")
+    camp.add_argument("file")
+    camp.add_argument("--out", required=True, help="campaign directory (created or resumed)")
+    camp.add_argument("--scheduler", default=None,
+                      help="address of an existing Dask scheduler (default: an embedded cluster)")
+    camp.add_argument("--workers", type=int, default=None,
+                      help="embedded cluster size (default: one engine process per core)")
+    camp.add_argument("--progress", choices=("bar", "jsonl", "quiet"), default="bar")
+    camp.set_defaults(func=_campaign)
+
+    st = sub.add_parser("status", help="done, failed (with the reason), running and pending runs")
+    st.add_argument("dir")
+    st.add_argument("-v", "--verbose", action="store_true", help="list every run")
+    st.set_defaults(func=_status)
 
     prof = sub.add_parser("profiles", help="list the specimen profiles and what each scales")
     prof.set_defaults(func=_profiles)

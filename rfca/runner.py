@@ -6,8 +6,11 @@ done or has failed, so a finished run is never half-written and a failed one kee
 from __future__ import annotations
 
 import json
+import fcntl
 import os
+import shutil
 import signal
+import socket
 import subprocess
 import time
 from dataclasses import replace
@@ -18,9 +21,9 @@ from .engines import get_engine
 from .engines.base import COMPLETION_MARKER, Engine, EngineProfile
 from .errors import EngineFailed, InputError, ParseError
 from .materials import Material, ModelOptions
-from .runspec import RunSpec
+from .runspec import RunSpec, state_hash
 from .specimen import SpecimenSpec
-from .workspace import (SPEC_FILE, STATUS_FILE, publish, read_status, staging_dir,
+from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, publish, read_status, staging_dir,
                         write_json_atomic, write_text_atomic)
 
 LOG_FILE = "engine.log"
@@ -31,6 +34,9 @@ def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LO
     """Run the engine in ``workdir``, its output to the log; raise EngineFailed on any failure."""
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     log_path = workdir / log_name
+    if shutil.which("setpriv"):
+        # the engine dies with its caller: a killed campaign leaves no orphan engine behind
+        argv = ["setpriv", "--pdeathsig", "KILL", "--", *argv]
     with open(log_path, "w") as log:
         proc = subprocess.Popen(argv, cwd=workdir, stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True)
@@ -98,6 +104,29 @@ def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions
     return summary
 
 
+def specimen_key(spec: SpecimenSpec, material: Material, options: ModelOptions, engine: Engine,
+                 profile: EngineProfile) -> str:
+    """A specimen's identity: its spec and exactly the parameters its deck receives."""
+    params = engine.specimen_params(spec, material, options, specimen.loose_layers(spec))
+    return state_hash({"specimen": spec.to_dict(), "deck": params, "engine": profile.name,
+                       "engine_version": profile.version})
+
+
+def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile, cache: Path) -> Path:
+    """The compacted specimen of ``run_spec`` in ``cache``, built once and shared by every test,
+    sigma3 and campaign that needs it (a file lock keeps concurrent workers from building twice)."""
+    key = specimen_key(run_spec.specimen, run_spec.material, run_spec.options, engine, profile)
+    final = cache / key
+    cache.mkdir(parents=True, exist_ok=True)
+    with open(cache / f".{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        status = read_status(final)
+        if status is None or status.get("status") != "done":
+            prepare_specimen(run_spec.specimen, final, run_spec.material, run_spec.options,
+                             run_spec.engine, run_spec.timeout_s)
+    return final
+
+
 def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = None,
                      options: ModelOptions | None = None, engine_name: str = "yade",
                      timeout_s: float = 7200.0) -> dict:
@@ -143,8 +172,13 @@ def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path
     return result
 
 
-def run(run_spec: RunSpec, out: Path, engine: Engine | None = None) -> dict:
-    """Run one test into ``out`` (idempotent: a done run with the same spec is returned as is)."""
+def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
+        specimen_cache: Path | None = None) -> dict:
+    """Run one test into ``out`` (idempotent: a done run with the same spec is returned as is).
+
+    With ``specimen_cache`` the compacted specimen is taken from (or built into) that cache and
+    copied into the run directory, which stays self-describing.
+    """
     engine = engine or get_engine(run_spec.engine)
     profile = engine.profile()
     if run_spec.engine_version and run_spec.engine_version != profile.version:
@@ -162,15 +196,22 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None) -> dict:
     staging = staging_dir(out)
     spec_record = dict(run_spec.to_dict(), run_hash=run_spec.run_hash(), rfca_version=__version__)
     write_text_atomic(staging / SPEC_FILE, json.dumps(spec_record, indent=1, sort_keys=True) + "\n")
+    write_json_atomic(staging / RUNNING_FILE, {"pid": os.getpid(), "host": socket.gethostname(),
+                                               "started": time.time()})
     started = time.time()
     try:
-        build_specimen(run_spec.specimen, run_spec.material, run_spec.options, engine, profile,
-                       staging / "specimen", run_spec.timeout_s)
+        if specimen_cache is None:
+            build_specimen(run_spec.specimen, run_spec.material, run_spec.options, engine, profile,
+                           staging / "specimen", run_spec.timeout_s)
+        else:
+            shutil.copytree(cached_specimen(run_spec, engine, profile, Path(specimen_cache)),
+                            staging / "specimen")
         result = run_test(run_spec, engine, profile, staging)
         result["wall_time_s"] = time.time() - started
         result["run_hash"] = run_spec.run_hash()
         write_json_atomic(staging / "result.json", result)
         write_json_atomic(staging / STATUS_FILE, {"status": "done", "run_hash": run_spec.run_hash()})
+        (staging / RUNNING_FILE).unlink()
         publish(staging, out)
         return result
     except (EngineFailed, ParseError) as exc:
@@ -178,10 +219,12 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None) -> dict:
         tail = exc.log_tail if isinstance(exc, EngineFailed) else ""
         write_json_atomic(staging / STATUS_FILE, {"status": "failed", "reason": reason,
                                                   "log_tail": tail, "run_hash": run_spec.run_hash()})
+        (staging / RUNNING_FILE).unlink(missing_ok=True)
         publish(staging, out)
         raise EngineFailed(reason, str(out), tail) from exc
     except BaseException:
         write_json_atomic(staging / STATUS_FILE, {"status": "failed", "reason": "interrupted",
                                                   "run_hash": run_spec.run_hash()})
+        (staging / RUNNING_FILE).unlink(missing_ok=True)
         publish(staging, out)
         raise

@@ -9,6 +9,7 @@ from pathlib import Path
 
 STATUS_FILE = "status.json"
 SPEC_FILE = "spec.json"
+RUNNING_FILE = "running.json"   # in a staging directory while its run is in progress
 
 
 def write_text_atomic(path: Path, text: str) -> None:

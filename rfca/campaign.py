@@ -1,0 +1,171 @@
+"""Campaign files (TOML): schema, whole-file validation with file/key/allowed-value messages, and
+expansion into run specs, one per (H, sigma3, test, seed)."""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from . import specimen, validate
+from .errors import InputError
+from .materials import Material, ModelOptions
+from .runspec import ENGINES, TESTS, LoadingSpec, RunSpec
+from .specimen import SpecimenSpec
+
+AFTER_STEPS = ("fit", "report")
+CAMPAIGN_KEYS = {
+    "name": "a name for the campaign",
+    "engine": f"one of {', '.join(ENGINES)}",
+    "profile": f"one of {', '.join(specimen.PROFILES)}",
+    "tests": f"a list of {', '.join(TESTS)}",
+    "fine_fractions": "a list of numbers in (0, 1)",
+    "sigma3_MPa": "a list of numbers >= 0 (confining stresses of triaxial tests)",
+    "seeds": "a list of integers >= 0 (replicate specimens)",
+    "timeout_s": "a number of seconds, per engine stage",
+    "retries": "an integer in [0, 5]: extra attempts of a failed run",
+    "after": f"a list of {', '.join(AFTER_STEPS)}",
+}
+SECTION_TYPES = {"specimen": SpecimenSpec, "material": Material, "options": ModelOptions,
+                 "loading": LoadingSpec}
+NOT_SETTABLE = {"specimen": {"fine_fraction", "seed"}, "loading": {"test", "sigma3_MPa"}}
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    engine: str
+    profile: str
+    tests: tuple[str, ...]
+    fine_fractions: tuple[float, ...]
+    sigma3_MPa: tuple[float, ...]
+    seeds: tuple[int, ...]
+    timeout_s: float
+    retries: int
+    after: tuple[str, ...]
+    specimen: dict
+    material: Material
+    options: ModelOptions
+    loading: dict
+    source: str = ""
+
+    def run_specs(self, engine_version: str = "") -> list[RunSpec]:
+        """Every run of the campaign, in a stable order."""
+        prof = specimen.profile(self.profile)
+        specs = []
+        for h in self.fine_fractions:
+            for seed in self.seeds:
+                spec = prof.specimen(h, seed=seed, **self.specimen)
+                for test in self.tests:
+                    for s3 in (self.sigma3_MPa if test == "triaxial" else (0.0,)):
+                        loading = LoadingSpec(test=test, sigma3_MPa=s3, **self.loading)
+                        specs.append(RunSpec(specimen=spec, loading=loading, material=self.material,
+                                             options=self.options, engine=self.engine,
+                                             engine_version=engine_version,
+                                             timeout_s=self.timeout_s))
+        return specs
+
+
+def load(path: Path) -> Campaign:
+    """Read and validate a campaign file as a whole, before any run starts."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InputError("campaign file", str(path), "an existing TOML file") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError("TOML syntax", str(exc), "a valid TOML file", str(path)) from None
+    return parse(data, where=str(path), source=text)
+
+
+def parse(data: dict, where: str = "campaign", source: str = "") -> Campaign:
+    allowed_sections = ("campaign", *SECTION_TYPES)
+    for section in data:
+        if section not in allowed_sections:
+            raise InputError(f"[{section}]", "section", "one of " + ", ".join(
+                f"[{s}]" for s in allowed_sections), where)
+    if "campaign" not in data:
+        raise InputError("[campaign]", "missing", "a [campaign] section", where)
+    c = data["campaign"]
+    for key in c:
+        if key not in CAMPAIGN_KEYS:
+            raise InputError(f"campaign.{key}", c[key], "one of the keys " + ", ".join(CAMPAIGN_KEYS),
+                             where)
+    for key in ("engine", "profile", "tests", "fine_fractions", "seeds"):
+        if key not in c:
+            raise InputError(f"campaign.{key}", "missing", CAMPAIGN_KEYS[key], where)
+
+    def key(name: str) -> str:
+        return f"campaign.{name}"
+
+    name = c.get("name", Path(where).stem)
+    if not isinstance(name, str):
+        raise InputError(key("name"), name, "a string", where)
+    engine = validate.choice(key("engine"), c["engine"], ENGINES, where)
+    profile = validate.choice(key("profile"), c["profile"], specimen.PROFILES, where)
+    tests = tuple(validate.choice(key("tests") + "[]", t, TESTS, where)
+                  for t in _unique_list(key("tests"), c["tests"], where))
+    h_list = tuple(validate.number(key("fine_fractions") + "[]", h, 0, 1, lo_open=True,
+                                   hi_open=True, where=where)
+                   for h in _unique_list(key("fine_fractions"), c["fine_fractions"], where))
+    s3_list = tuple(validate.number(key("sigma3_MPa") + "[]", s, 0, 50, unit="MPa", where=where)
+                    for s in _unique_list(key("sigma3_MPa"), c.get("sigma3_MPa", [0.0]), where))
+    if "triaxial" in tests and "sigma3_MPa" not in c:
+        raise InputError(key("sigma3_MPa"), "missing", "the confining stresses of the triaxial "
+                         "tests, e.g. [0.0, 0.2, 0.4]", where)
+    seeds = tuple(validate.number(key("seeds") + "[]", s, 0, 2**31 - 1, integer=True, where=where)
+                  for s in _unique_list(key("seeds"), c["seeds"], where))
+    timeout = validate.number(key("timeout_s"), c.get("timeout_s", 3600.0), 1, 7 * 86400,
+                              unit="s", where=where)
+    retries = validate.number(key("retries"), c.get("retries", 1), 0, 5, integer=True, where=where)
+    after = tuple(validate.choice(key("after") + "[]", a, AFTER_STEPS, where)
+                  for a in _unique_list(key("after"), c.get("after", list(AFTER_STEPS)), where))
+    sections = {s: _section(s, data.get(s, {}), where) for s in SECTION_TYPES}
+    campaign = Campaign(name=name, engine=engine, profile=profile, tests=tests,
+                        fine_fractions=h_list, sigma3_MPa=s3_list, seeds=seeds, timeout_s=timeout,
+                        retries=retries, after=after, specimen=sections["specimen"],
+                        material=Material(**sections["material"]),
+                        options=ModelOptions(**sections["options"]), loading=sections["loading"],
+                        source=source)
+    try:   # the expansion checks what only the combination can (e.g. layers against coarse size)
+        campaign.run_specs()
+    except InputError as exc:
+        raise InputError(exc.field, exc.value, exc.allowed, where) from None
+    return campaign
+
+
+def _unique_list(name: str, value: object, where: str) -> list:
+    if not isinstance(value, list) or not value:
+        raise InputError(name, value, "a non-empty list", where)
+    seen = []
+    for v in value:
+        if v in seen:
+            raise InputError(name, value, f"a list without duplicate points ({v!r} appears twice)",
+                             where)
+        seen.append(v)
+    return value
+
+
+def _section(section: str, values: object, where: str) -> dict:
+    """Check a section's keys against its dataclass fields and its values by constructing it."""
+    cls = SECTION_TYPES[section]
+    if not isinstance(values, dict):
+        raise InputError(f"[{section}]", values, "a table of keys", where)
+    allowed = [f.name for f in fields(cls) if f.name not in NOT_SETTABLE.get(section, set())]
+    for k in values:
+        if k not in allowed:
+            raise InputError(f"{section}.{k}", values[k], "one of the keys " + ", ".join(allowed),
+                             where)
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    probe = {"specimen": lambda: specimen.profile("paper").specimen(0.5, **values),
+             "loading": lambda: LoadingSpec(test="triaxial", **values),
+             "material": lambda: Material(**values), "options": lambda: ModelOptions(**values)}
+    try:
+        probe[section]()
+    except InputError as exc:
+        raise InputError(f"{section}.{exc.field}", exc.value, exc.allowed, where) from None
+    except TypeError as exc:
+        raise InputError(f"[{section}]", values, f"values of the documented types ({exc})",
+                         where) from None
+    return values

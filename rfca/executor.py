@@ -1,0 +1,134 @@
+"""Many runs on Dask distributed: an embedded LocalCluster (one single-threaded engine process per
+core) or an existing scheduler; bounded retries; progress as a bar, JSON lines, or nothing."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from . import results, runner
+from .campaign import Campaign
+from .engines import get_engine
+from .errors import RfcaError
+from .runspec import RunSpec
+
+PROGRESS_MODES = ("bar", "jsonl", "quiet")
+
+
+def run_task(spec_dict: dict, run_dir: str, specimen_cache: str) -> dict:
+    """One run on a worker; raises on failure so that Dask retries it."""
+    spec = RunSpec.from_dict(spec_dict)
+    result = runner.run(spec, Path(run_dir), specimen_cache=Path(specimen_cache))
+    return {"run_hash": spec.run_hash(), "status": result["status"]}
+
+
+class Progress:
+    """Runs done, failed, running, and an ETA from the mean duration of the runs finished here."""
+
+    def __init__(self, mode: str, total: int, done: int, workers: int) -> None:
+        self.mode, self.total, self.done, self.failed = mode, total, done, 0
+        self.workers, self.started, self.finished_here = max(workers, 1), time.time(), 0
+        self.bar = None
+        if mode == "bar":
+            from tqdm import tqdm
+            self.bar = tqdm(total=total, initial=done, unit="run", file=sys.stderr,
+                            dynamic_ncols=True, bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} "
+                                                           "[{elapsed}{postfix}]")
+            self._postfix()
+
+    def eta_s(self) -> float | None:
+        if self.finished_here == 0:
+            return None
+        per_run = (time.time() - self.started) / self.finished_here
+        remaining = self.total - self.done - self.failed
+        return per_run * remaining
+
+    def running(self) -> int:
+        return min(self.workers, self.total - self.done - self.failed)
+
+    def _postfix(self) -> None:
+        eta = self.eta_s()
+        self.bar.set_postfix_str(f"done {self.done}, failed {self.failed}, running "
+                                 f"{self.running()}, ETA {'?' if eta is None else f'{eta:.0f} s'}")
+
+    def update(self, run_hash: str, status: str, reason: str = "") -> None:
+        self.finished_here += 1
+        if status == "done":
+            self.done += 1
+        else:
+            self.failed += 1
+        if self.bar is not None:
+            self.bar.update(1 if status == "done" else 0)
+            if status != "done":
+                self.bar.write(f"run {run_hash} failed: {reason}")
+            self._postfix()
+        elif self.mode == "jsonl":
+            print(json.dumps({"event": "run_finished", "run": run_hash, "status": status,
+                              "reason": reason, "done": self.done, "failed": self.failed,
+                              "running": self.running(),
+                              "pending": self.total - self.done - self.failed - self.running(),
+                              "eta_s": self.eta_s()}), flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _client(scheduler: str | None, workers: int):
+    from dask.distributed import Client, LocalCluster
+    if scheduler:
+        return Client(scheduler), None
+    # loopback only, no dashboard: the embedded cluster opens nothing reachable from outside
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
+                 workers: int | None = None, progress: str = "bar") -> "results.pd.DataFrame":
+    """Run every missing or failed run of ``campaign`` into ``out``; return the results table."""
+    out = Path(out).resolve()
+    profile = get_engine(campaign.engine).profile()
+    specs = campaign.run_specs(engine_version=profile.version)
+    results.write_plan(out, specs, campaign.source)
+    todo = [s for s in specs if results.run_state(out, s.run_hash())[0] != "done"]
+    workers = workers or os.cpu_count() or 1
+    bar = Progress(progress, total=len(specs), done=len(specs) - len(todo), workers=workers)
+    if todo:
+        from dask.distributed import as_completed
+        client, cluster = _client(scheduler, workers)
+        try:
+            bar.workers = len(client.scheduler_info()["workers"]) or workers
+            futures = {client.submit(run_task, s.to_dict(), str(results.run_dir(out, s.run_hash())),
+                                     str(out / "specimens"), key=f"rfca-run-{s.run_hash()}",
+                                     retries=campaign.retries, pure=False): s.run_hash()
+                       for s in todo}
+            for future in as_completed(futures):
+                run_hash = futures[future]
+                if future.status == "finished":
+                    bar.update(run_hash, "done")
+                else:
+                    exc = future.exception()
+                    reason = exc.reason if hasattr(exc, "reason") else str(exc)
+                    bar.update(run_hash, "failed", reason)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    bar.close()
+    table = results.write_tables(out, specs)
+    post_process(out, campaign, table)
+    return table
+
+
+def post_process(out: Path, campaign: Campaign, table) -> None:
+    """The campaign's `after` steps: fits.json, then the report when that capability exists."""
+    if "fit" in campaign.after:
+        from .analysis import study
+        try:
+            fits = study.fit_results(table)
+        except RfcaError as exc:
+            fits = {"error": str(exc), "mohr_coulomb": [], "relations": {}, "warnings": [str(exc)]}
+        (out / "fits.json").write_text(study.as_json(fits))

@@ -1,0 +1,118 @@
+"""A campaign directory on disk: its plan, the state of every run, and the tidy results tables.
+
+What remains to do is read from the run directories themselves (signac's post-conditions):
+a rerun of a campaign, or `rfca status`, needs no queue or database.
+"""
+from __future__ import annotations
+
+import json
+import os
+import socket
+from pathlib import Path
+
+import pandas as pd
+
+from . import __version__
+from .runspec import RunSpec
+from .workspace import RUNNING_FILE, read_status, write_json_atomic, write_text_atomic
+
+PLAN_FILE = "plan.json"
+RESULT_COLUMNS = ["test", "fine_fraction", "sigma3_MPa", "seed", "E_MPa", "E_R2", "peak_MPa",
+                  "axial_strain_at_peak", "residual_MPa", "brittleness", "porosity", "n_particles",
+                  "n_fine", "n_coarse", "coordination_number", "n_bonds_initial", "bonds_broken",
+                  "inertial_number_max", "stop_reason", "status", "reason", "run_dir", "run_hash",
+                  "engine", "engine_version", "rfca_version"]
+
+
+def run_dir(campaign_dir: Path, run_hash: str) -> Path:
+    return Path(campaign_dir) / "runs" / run_hash
+
+
+def write_plan(campaign_dir: Path, specs: list[RunSpec], source: str) -> None:
+    campaign_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(campaign_dir / "campaign.toml", source)
+    write_json_atomic(campaign_dir / PLAN_FILE, {
+        "rfca_version": __version__,
+        "runs": [dict(run_hash=s.run_hash(), spec=s.to_dict()) for s in specs]})
+
+
+def read_plan(campaign_dir: Path) -> list[RunSpec]:
+    path = Path(campaign_dir) / PLAN_FILE
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is missing: is {campaign_dir} a campaign directory?")
+    return [RunSpec.from_dict(r["spec"]) for r in json.loads(path.read_text())["runs"]]
+
+
+def run_state(campaign_dir: Path, run_hash: str) -> tuple[str, str]:
+    """(state, reason): done, failed, running or pending."""
+    final = run_dir(campaign_dir, run_hash)
+    status = read_status(final)
+    if status is not None and status.get("status") == "done":
+        return "done", ""
+    for staging in final.parent.glob(f".{run_hash}.partial-*"):
+        if _alive(staging / RUNNING_FILE):
+            return "running", ""
+    if status is not None:
+        return "failed", status.get("reason", "")
+    return "pending", ""
+
+
+def _alive(running_file: Path) -> bool:
+    try:
+        info = json.loads(running_file.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return False
+    if info.get("host") != socket.gethostname():
+        return True   # another machine's worker: trust the marker
+    try:
+        os.kill(int(info["pid"]), 0)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+def results_table(campaign_dir: Path, specs: list[RunSpec]) -> pd.DataFrame:
+    """One row per planned run, in a stable order; unfinished runs keep their status."""
+    rows = []
+    for spec in specs:
+        h = spec.run_hash()
+        state, reason = run_state(campaign_dir, h)
+        row = {"test": spec.loading.test, "fine_fraction": spec.specimen.fine_fraction,
+               "sigma3_MPa": spec.loading.sigma3_MPa, "seed": spec.specimen.seed,
+               "status": state, "reason": reason, "run_dir": f"runs/{h}", "run_hash": h,
+               "engine": spec.engine, "engine_version": spec.engine_version}
+        if state == "done":
+            result = json.loads((run_dir(campaign_dir, h) / "result.json").read_text())
+            row.update({k: result.get(k) for k in RESULT_COLUMNS if k in result})
+            row["bonds_broken"] = result["n_bonds_broken"]
+            row["status"] = "done"
+        rows.append(row)
+    table = pd.DataFrame(rows).reindex(columns=RESULT_COLUMNS)
+    return table.sort_values(["test", "fine_fraction", "sigma3_MPa", "seed"],
+                             kind="stable").reset_index(drop=True)
+
+
+def curves_table(campaign_dir: Path, table: pd.DataFrame) -> pd.DataFrame:
+    """Every done run's curve in one long table keyed by run_hash, H, sigma3, test and seed."""
+    frames = []
+    for row in table[table["status"] == "done"].itertuples():
+        curve = pd.read_csv(Path(campaign_dir) / row.run_dir / "curve.csv")
+        curve.insert(0, "run_hash", row.run_hash)
+        curve.insert(1, "test", row.test)
+        curve.insert(2, "fine_fraction", row.fine_fraction)
+        curve.insert(3, "sigma3_MPa_target", row.sigma3_MPa)
+        curve.insert(4, "seed", row.seed)
+        frames.append(curve)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def write_tables(campaign_dir: Path, specs: list[RunSpec]) -> pd.DataFrame:
+    table = results_table(campaign_dir, specs)
+    table.to_csv(campaign_dir / "results.csv", index=False)
+    table.to_parquet(campaign_dir / "results.parquet", index=False)
+    curves = curves_table(campaign_dir, table)
+    if not curves.empty:
+        curves.to_parquet(campaign_dir / "curves.parquet", index=False)
+    return table

@@ -1,0 +1,87 @@
+from pathlib import Path
+
+import pytest
+
+from rfca import campaign
+from rfca.errors import InputError
+
+CAMPAIGNS = Path(__file__).resolve().parents[2] / "campaigns"
+
+GOOD = """
+[campaign]
+engine = "yade"
+profile = "tiny"
+tests = ["triaxial", "uct"]
+fine_fractions = [0.3, 0.6]
+sigma3_MPa = [0.0, 0.2, 0.4]
+seeds = [1]
+"""
+
+
+def write(tmp_path, text):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("name", ["smoke.toml", "quick.toml", "paper.toml"])
+def test_shipped_campaigns_are_valid(name):
+    camp = campaign.load(CAMPAIGNS / name)
+    assert camp.run_specs()
+
+
+def test_expansion_is_one_run_per_point():
+    camp = campaign.parse(__import__("tomllib").loads(GOOD))
+    specs = camp.run_specs()
+    assert len(specs) == 2 * (3 + 1)
+    assert len({s.run_hash() for s in specs}) == len(specs)
+    triaxial = [s for s in specs if s.loading.test == "triaxial"]
+    assert sorted({s.loading.sigma3_MPa for s in triaxial}) == [0.0, 0.2, 0.4]
+
+
+@pytest.mark.parametrize("edit, key, allowed", [
+    (("fine_fractions = [0.3, 0.6]", "fine_fractions = [0.3, 1.2]"), "campaign.fine_fractions[]", "(0, 1)"),
+    (("fine_fractions = [0.3, 0.6]", "fine_fractions = [0.0, 0.6]"), "campaign.fine_fractions[]", "(0, 1)"),
+    (("sigma3_MPa = [0.0, 0.2, 0.4]", "sigma3_MPa = [0.0, -0.2]"), "campaign.sigma3_MPa[]", "[0, 50] MPa"),
+    (("sigma3_MPa = [0.0, 0.2, 0.4]", "sigma3_MPa = [0.2, 0.2]"), "campaign.sigma3_MPa", "duplicate"),
+    (("fine_fractions = [0.3, 0.6]", "fine_fractions = [0.3, 0.3]"), "campaign.fine_fractions", "duplicate"),
+    (('engine = "yade"', 'engine = "pfc"'), "campaign.engine", "one of yade"),
+    (('profile = "tiny"', 'profile = "tiny"\nthreads = 4'), "campaign.threads", "one of the keys"),
+    (("seeds = [1]", 'seeds = ["1"]'), "campaign.seeds[]", "an integer"),
+    (("seeds = [1]", "seeds = 1"), "campaign.seeds", "a non-empty list"),
+    (('tests = ["triaxial", "uct"]', 'tests = ["shear"]'), "campaign.tests[]", "one of uct"),
+])
+def test_bad_campaign_values_name_file_key_and_allowed(tmp_path, edit, key, allowed):
+    path = write(tmp_path, GOOD.replace(*edit))
+    with pytest.raises(InputError) as err:
+        campaign.load(path)
+    message = str(err.value)
+    assert str(path) in message and key in message and allowed in message, message
+
+
+@pytest.mark.parametrize("extra, key, allowed", [
+    ("[material]\nbond_tensile_strength_MPa = -1\n", "material.bond_tensile_strength_MPa", "[0, 1000] MPa"),
+    ("[material]\ncolour = 'red'\n", "material.colour", "one of the keys"),
+    ("[options]\nbond_area_law = 'sphere'\n", "options.bond_area_law", "pfc2d, yade"),
+    ("[options]\nrolling_resistance = 'yes'\n", "options.rolling_resistance", "true or false"),
+    ("[loading]\nsigma3_MPa = 0.3\n", "loading.sigma3_MPa", "one of the keys"),
+    ("[specimen]\nporosity = 'dense'\n", "specimen.porosity", "a number"),
+    ("[gravity]\ng = 9.81\n", "[gravity]", "[campaign]"),
+])
+def test_bad_sections_are_refused(tmp_path, extra, key, allowed):
+    path = write(tmp_path, GOOD + extra)
+    with pytest.raises(InputError) as err:
+        campaign.load(path)
+    assert key in str(err.value) and allowed in str(err.value), str(err.value)
+
+
+def test_missing_required_key(tmp_path):
+    path = write(tmp_path, GOOD.replace("seeds = [1]\n", ""))
+    with pytest.raises(InputError, match="campaign.seeds"):
+        campaign.load(path)
+
+
+def test_toml_syntax_error_names_the_file(tmp_path):
+    path = write(tmp_path, "[campaign\nengine = ")
+    with pytest.raises(InputError, match="TOML syntax"):
+        campaign.load(path)
