@@ -53,6 +53,9 @@ def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LO
     text = log_path.read_text(errors="replace")
     if code == 3 or "RFCA_NAN" in text:
         raise EngineFailed("the simulation produced NaN", str(workdir), log_tail(log_path))
+    if code == 4 or "RFCA_ESCAPED" in text:
+        raise EngineFailed("a disc escaped the compaction box (unstable compaction)", str(workdir),
+                           log_tail(log_path))
     if code != 0:
         raise EngineFailed(f"engine exited with code {code}", str(workdir), log_tail(log_path))
     if COMPLETION_MARKER not in text:

@@ -3,7 +3,7 @@
 #     unshare -rn yade -n -x 'specimen.py'
 # (unshare -rn gives YADE a private network namespace, so its built-in Python and XMLRPC
 # servers cannot be reached). Every value below is SI: m, Pa, N, kg, s, rad.
-# Exit codes: 0 done, 1 Python error, 3 the simulation produced NaN.
+# Exit codes: 0 done, 1 Python error, 3 the simulation produced NaN, 4 a disc escaped.
 import csv
 import json
 import math
@@ -189,6 +189,7 @@ for layer in layers:
         stepper.targetDt = P['compaction_dt_factor'] * O.dt
         stepper.densityScaling = True
         newton.densityScaling = True
+        stepper.timeStepUpdateInterval = 1   # scaled masses must follow every new contact
     advance(1)
     reason = 'target_porosity'
     while top_face() > target:
@@ -219,6 +220,11 @@ for _ in range(P['seating_max_steps'] // P['check_interval']):
         break
 O.bodies[top].state.vel = Vector3(0, 0, 0)
 discs = disc_ids()
+escaped = [i for i in discs if not (0.0 <= O.bodies[i].state.pos[0] <= W
+                                    and 0.0 <= O.bodies[i].state.pos[1] <= top_face())]
+if escaped:
+    print('RFCA_ESCAPED %d disc(s) left the compaction box, e.g. #%d' % (len(escaped), escaped[0]))
+    sys.exit(4)
 write_csv('packing.csv', ['id', 'class', 'x_m', 'y_m', 'r_m'],
           [(i, FINE if O.bodies[i].material.label == 'fine' else COARSE,
             O.bodies[i].state.pos[0], O.bodies[i].state.pos[1], O.bodies[i].shape.radius)

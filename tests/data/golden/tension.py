@@ -3,7 +3,7 @@
 #     unshare -rn yade -n -x 'tension.py'
 # (unshare -rn gives YADE a private network namespace, so its built-in Python and XMLRPC
 # servers cannot be reached). Every value below is SI: m, Pa, N, kg, s, rad.
-# Exit codes: 0 done, 1 Python error, 3 the simulation produced NaN.
+# Exit codes: 0 done, 1 Python error, 3 the simulation produced NaN, 4 a disc escaped.
 import csv
 import json
 import math
@@ -366,7 +366,8 @@ while True:
         if peak_rows is None or (load > 1.02 * peak_rows_load and len(intact) < n_bonds_initial):
             peak_rows, peak_rows_load, snapshot_strain['peak'] = contact_rows(), load, eps_a
         peak_load = load
-    elif peak_load > 0 and load < (1.0 - P['post_peak_drop']) * peak_load:
+    elif len(intact) < n_bonds_initial and load < (1.0 - P['post_peak_drop']) * peak_load:
+        # post-peak only once bonds have broken: load noise near zero is no peak
         stop_reason = 'post_peak_drop'
         break
     if abs(eps_a) >= P['max_axial_strain']:
