@@ -24,6 +24,8 @@ CAMPAIGN_KEYS = {
     "timeout_s": "a number of seconds, per engine stage",
     "retries": "an integer in [0, 5]: extra attempts of a failed run",
     "after": f"a list of {', '.join(AFTER_STEPS)}",
+    "lab_data": "a path, relative to the campaign file, to laboratory UCT data (CSV with columns "
+                "H, ucs_MPa, E_MPa) shown against the simulation in the report",
 }
 SECTION_TYPES = {"specimen": SpecimenSpec, "material": Material, "options": ModelOptions,
                  "loading": LoadingSpec}
@@ -47,6 +49,7 @@ class Campaign:
     options: ModelOptions
     loading: dict
     source: str = ""
+    lab_data: Path | None = None
 
     def run_specs(self, engine_version: str = "") -> list[RunSpec]:
         """Every run of the campaign, in a stable order."""
@@ -76,10 +79,10 @@ def load(path: Path) -> Campaign:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError("TOML syntax", str(exc), "a valid TOML file", str(path)) from None
-    return parse(data, where=str(path), source=text)
+    return parse(data, where=str(path), source=text, base=path.parent)
 
 
-def parse(data: dict, where: str = "campaign", source: str = "") -> Campaign:
+def parse(data: dict, where: str = "campaign", source: str = "", base: Path = Path(".")) -> Campaign:
     allowed_sections = ("campaign", *SECTION_TYPES)
     for section in data:
         if section not in allowed_sections:
@@ -121,13 +124,18 @@ def parse(data: dict, where: str = "campaign", source: str = "") -> Campaign:
     retries = validate.number(key("retries"), c.get("retries", 1), 0, 5, integer=True, where=where)
     after = tuple(validate.choice(key("after") + "[]", a, AFTER_STEPS, where)
                   for a in _unique_list(key("after"), c.get("after", list(AFTER_STEPS)), where))
+    lab = None
+    if "lab_data" in c:
+        lab = (base / str(c["lab_data"])).resolve()
+        if not isinstance(c["lab_data"], str) or not lab.is_file():
+            raise InputError(key("lab_data"), c["lab_data"], CAMPAIGN_KEYS["lab_data"], where)
     sections = {s: _section(s, data.get(s, {}), where) for s in SECTION_TYPES}
     campaign = Campaign(name=name, engine=engine, profile=profile, tests=tests,
                         fine_fractions=h_list, sigma3_MPa=s3_list, seeds=seeds, timeout_s=timeout,
                         retries=retries, after=after, specimen=sections["specimen"],
                         material=Material(**sections["material"]),
                         options=ModelOptions(**sections["options"]), loading=sections["loading"],
-                        source=source)
+                        source=source, lab_data=lab)
     try:   # the expansion checks what only the combination can (e.g. layers against coarse size)
         campaign.run_specs()
     except InputError as exc:

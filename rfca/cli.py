@@ -91,6 +91,13 @@ def _status(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report(args: argparse.Namespace) -> int:
+    from . import report
+    path = report.build(Path(args.dir), Path(args.lab) if args.lab else None)
+    print(f"wrote {path}")
+    return 0
+
+
 def _profiles(_: argparse.Namespace) -> int:
     for p in specimen.PROFILES.values():
         print(f"{p.name:6s} {p.scales}")
@@ -146,6 +153,11 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("dir")
     st.add_argument("-v", "--verbose", action="store_true", help="list every run")
     st.set_defaults(func=_status)
+
+    rep = sub.add_parser("report", help="the campaign's self-contained HTML report (DIR/report/)")
+    rep.add_argument("dir")
+    rep.add_argument("--lab", default=None, help="laboratory UCT data (columns H, ucs_MPa, E_MPa)")
+    rep.set_defaults(func=_report)
 
     prof = sub.add_parser("profiles", help="list the specimen profiles and what each scales")
     prof.set_defaults(func=_profiles)

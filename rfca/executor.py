@@ -124,7 +124,7 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
 
 
 def post_process(out: Path, campaign: Campaign, table) -> None:
-    """The campaign's `after` steps: fits.json, then the report when that capability exists."""
+    """The campaign's `after` steps: fits.json, then the report."""
     if "fit" in campaign.after:
         from .analysis import study
         try:
@@ -132,3 +132,6 @@ def post_process(out: Path, campaign: Campaign, table) -> None:
         except RfcaError as exc:
             fits = {"error": str(exc), "mohr_coulomb": [], "relations": {}, "warnings": [str(exc)]}
         (out / "fits.json").write_text(study.as_json(fits))
+    if "report" in campaign.after:
+        from . import report
+        report.build(out, campaign.lab_data)

@@ -86,7 +86,10 @@ def result_record(out: EngineOutputs, curve: pd.DataFrame, contacts: dict[str, p
                   cracks: pd.DataFrame, test: str, seed: int) -> dict:
     """result.json: the run's headline numbers, every name carrying its unit."""
     strain, load = loading_branch(curve, test)
-    peak_load, strain_at_peak, _ = curves.peak(strain, load)
+    peak_load, strain_at_peak, i_peak = curves.peak(strain, load)
+    # the paper's peak strength is sigma1 at failure (sigma_c + K sigma3); in tension, the tensile
+    # strength as a positive number
+    peak_strength = peak_load if test == "tension" else float(curve["sigma1_MPa"].iloc[i_peak])
     modulus = curves.elastic_modulus(strain, load)
     particles = out.particles
     n = len(particles)
@@ -99,7 +102,8 @@ def result_record(out: EngineOutputs, curve: pd.DataFrame, contacts: dict[str, p
         "E_R2": _finite(modulus.R2),
         "E_method": f"{modulus.method} over {curves.REGRESSION_WINDOW[0]:.0%}-"
                     f"{curves.REGRESSION_WINDOW[1]:.0%} of peak on the pre-peak branch",
-        "peak_MPa": peak_load,
+        "peak_MPa": peak_strength,
+        "peak_deviator_MPa": peak_load,
         "axial_strain_at_peak": strain_at_peak,
         "residual_MPa": _finite(curves.residual_strength(strain, load)),
         "brittleness": _finite(curves.brittleness(strain, load, modulus.E_MPa)),

@@ -18,6 +18,7 @@ from .workspace import RUNNING_FILE, read_status, write_json_atomic, write_text_
 
 PLAN_FILE = "plan.json"
 RESULT_COLUMNS = ["test", "fine_fraction", "sigma3_MPa", "seed", "E_MPa", "E_R2", "peak_MPa",
+                  "peak_deviator_MPa",
                   "axial_strain_at_peak", "residual_MPa", "brittleness", "porosity", "n_particles",
                   "n_fine", "n_coarse", "coordination_number", "n_bonds_initial", "bonds_broken",
                   "inertial_number_max", "stop_reason", "status", "reason", "run_dir", "run_hash",

@@ -21,7 +21,7 @@ from .engines import get_engine
 from .engines.base import COMPLETION_MARKER, Engine, EngineProfile
 from .errors import EngineFailed, InputError, ParseError
 from .materials import Material, ModelOptions
-from .runspec import RunSpec, state_hash
+from .runspec import RunSpec, deck_digest, state_hash
 from .specimen import SpecimenSpec
 from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, publish, read_status, staging_dir,
                         write_json_atomic, write_text_atomic)
@@ -112,7 +112,7 @@ def specimen_key(spec: SpecimenSpec, material: Material, options: ModelOptions, 
     """A specimen's identity: its spec and exactly the parameters its deck receives."""
     params = engine.specimen_params(spec, material, options, specimen.loose_layers(spec))
     return state_hash({"specimen": spec.to_dict(), "deck": params, "engine": profile.name,
-                       "engine_version": profile.version})
+                       "engine_version": profile.version, "deck_digest": deck_digest(profile.name)})
 
 
 def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile, cache: Path) -> Path:
@@ -212,6 +212,7 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
         result = run_test(run_spec, engine, profile, staging)
         result["wall_time_s"] = time.time() - started
         result["run_hash"] = run_spec.run_hash()
+        result["executed_by"] = {"host": socket.gethostname(), "pid": os.getpid()}
         write_json_atomic(staging / "result.json", result)
         write_json_atomic(staging / STATUS_FILE, {"status": "done", "run_hash": run_spec.run_hash()})
         (staging / RUNNING_FILE).unlink()

@@ -1,6 +1,7 @@
 """A run's full state point: specimen, material, model options, loading, engine; canonical and hashed."""
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
@@ -57,9 +58,11 @@ class RunSpec:
         return asdict(self)
 
     def state_point(self) -> dict:
-        """The canonical parameters that define the result (timeout excluded: it does not)."""
+        """The canonical parameters that define the result (timeout excluded: it does not), with
+        a digest of the engine's deck templates: a changed deck never reuses an old run."""
         d = self.to_dict()
         d.pop("timeout_s")
+        d["deck_digest"] = deck_digest(self.engine)
         return d
 
     def run_hash(self) -> str:
@@ -76,6 +79,16 @@ class RunSpec:
                    material=Material(**d["material"]), options=ModelOptions(**d["options"]),
                    engine=d["engine"], engine_version=d.get("engine_version", ""),
                    timeout_s=d.get("timeout_s", 3600.0))
+
+
+@functools.lru_cache(maxsize=None)
+def deck_digest(engine: str) -> str:
+    """A digest of every template file of ``engine``."""
+    from .engines.base import TEMPLATES
+    h = hashlib.sha256()
+    for path in sorted((TEMPLATES / engine).glob("*.j2")):
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def canonical_json(d: dict) -> str:

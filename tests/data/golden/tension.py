@@ -344,6 +344,8 @@ for i in grip['top']:
     O.bodies[i].state.vel = Vector3(0, P['strain_rate_per_s'] * H0, 0)
 
 records = 0
+bonds_at_loading = len(intact)
+min_breaks_post_peak = max(1, int(0.01 * n_bonds_initial))
 while True:
     advance(P['record_interval'])
     eps_a, eps_l, s_axial, s_lateral = measure()
@@ -363,11 +365,12 @@ while True:
     if load > peak_load:
         # the peak snapshot is the last one taken while rising, within 2% of the peak load; no
         # bond breaks far below the peak, so snapshots wait for the first break (they are costly)
-        if peak_rows is None or (load > 1.02 * peak_rows_load and len(intact) < n_bonds_initial):
+        if peak_rows is None or (load > 1.02 * peak_rows_load and len(intact) < bonds_at_loading):
             peak_rows, peak_rows_load, snapshot_strain['peak'] = contact_rows(), load, eps_a
         peak_load = load
-    elif len(intact) < n_bonds_initial and load < (1.0 - P['post_peak_drop']) * peak_load:
-        # post-peak only once bonds have broken: load noise near zero is no peak
+    elif (bonds_at_loading - len(intact) >= min_breaks_post_peak
+          and load < (1.0 - P['post_peak_drop']) * peak_load):
+        # post-peak only once bonds have broken while loading: load noise near zero is no peak
         stop_reason = 'post_peak_drop'
         break
     if abs(eps_a) >= P['max_axial_strain']:

@@ -1,0 +1,191 @@
+"""`rfca report DIR`: one self-contained HTML page for a campaign, with every figure embedded,
+and each figure as PNG and SVG and each table as CSV beside it (DIR/report/)."""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import tomllib
+from dataclasses import asdict
+from pathlib import Path
+
+import jinja2
+import pandas as pd
+
+from .. import __version__
+from ..analysis import contacts as contact_stats, cracks as crack_stats
+from ..engines.base import TEMPLATES
+from ..materials import Material
+from . import figures
+
+QUASI_STATIC_LIMIT = 1e-3   # inertial number above which a run is flagged as not quasi-static
+SNAPSHOT_LEVEL = "s0.5MPa"  # the paper's Fig. 12 stress level
+
+
+def representative_runs(table: pd.DataFrame) -> dict[float, str]:
+    """Per H, the run whose specimen, contacts and cracks are shown: a UCT, else the least-confined
+    triaxial test (first seed)."""
+    done = table[table["status"] == "done"].copy()
+    done["order"] = (done["test"] != "uct").astype(int)
+    done = done.sort_values(["fine_fraction", "order", "sigma3_MPa", "seed"])
+    return {float(h): g.iloc[0]["run_dir"] for h, g in done.groupby("fine_fraction")}
+
+
+def lab_comparison(table: pd.DataFrame, lab: pd.DataFrame) -> pd.DataFrame:
+    """Simulated UCT (or unconfined triaxial) peak and E against laboratory UCS and E, per H."""
+    sim = table[(table["status"] == "done") & (table["sigma3_MPa"] == 0) & (table["test"] != "tension")]
+    sim = sim.groupby("fine_fraction")[["peak_MPa", "E_MPa"]].mean()
+    rows = []
+    for _, r in lab.iterrows():
+        h = float(r["H"])
+        if h in sim.index:
+            row = {"fine_fraction": h, "peak_MPa_lab": r["ucs_MPa"], "E_MPa_lab": r["E_MPa"],
+                   "peak_MPa_sim": sim.loc[h, "peak_MPa"], "E_MPa_sim": sim.loc[h, "E_MPa"]}
+            for q in ("peak_MPa", "E_MPa"):
+                row[f"{q}_gap_pct"] = 100.0 * (row[f"{q}_sim"] / row[f"{q}_lab"] - 1.0)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def warnings_for(table: pd.DataFrame, fits: dict) -> list[str]:
+    out = list(fits.get("warnings", []))
+    for r in table[table["status"] != "done"].itertuples():
+        out.append(f"run {r.run_hash} ({r.test}, H = {r.fine_fraction:g}, sigma3 = {r.sigma3_MPa:g} MPa) "
+                   f"is {r.status}" + (f": {r.reason}" if isinstance(r.reason, str) and r.reason else ""))
+    noisy = table[(table["status"] == "done") & (table["inertial_number_max"] > QUASI_STATIC_LIMIT)]
+    for r in noisy.itertuples():
+        out.append(f"run {r.run_hash} ({r.test}, H = {r.fine_fraction:g}) was not quasi-static: "
+                   f"inertial number {r.inertial_number_max:.2g} > {QUASI_STATIC_LIMIT:g}")
+    return out
+
+
+def _figure_block(fig, name: str, out: Path, caption: str) -> dict:
+    fig.savefig(out / f"{name}.svg")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    (out / f"{name}.png").write_bytes(buf.getvalue())
+    figures.plt.close(fig)
+    return {"name": name, "caption": caption,
+            "data": base64.b64encode(buf.getvalue()).decode()}
+
+
+def _table_block(df: pd.DataFrame, name: str, out: Path, caption: str, digits: int = 4) -> dict:
+    df.to_csv(out / f"{name}.csv", index=False)
+    html = df.to_html(index=False, float_format=lambda x: f"{x:.{digits}g}", na_rep="-",
+                      classes="data", border=0)
+    return {"name": name, "caption": caption, "html": html}
+
+
+def build(campaign_dir: Path, lab_csv: Path | None = None) -> Path:
+    """Write campaign_dir/report/index.html and its figures and tables; returns the page's path."""
+    campaign_dir = Path(campaign_dir)
+    out = campaign_dir / "report"
+    out.mkdir(exist_ok=True)
+    table = pd.read_csv(campaign_dir / "results.csv")
+    fits = json.loads((campaign_dir / "fits.json").read_text()) if (campaign_dir / "fits.json").exists() \
+        else {"mohr_coulomb": [], "relations": {}, "warnings": ["no fits.json: run rfca fit first"]}
+    curves = pd.read_parquet(campaign_dir / "curves.parquet") \
+        if (campaign_dir / "curves.parquet").exists() else pd.DataFrame()
+    source = (campaign_dir / "campaign.toml").read_text()
+    settings = tomllib.loads(source)
+    material = Material(**settings.get("material", {}))
+    reps = representative_runs(table)
+    figs, tables = [], []
+
+    done = table[table["status"] == "done"]
+    counts = (done.groupby("fine_fraction")
+              .agg(n_particles=("n_particles", "first"), n_fine=("n_fine", "first"),
+                   n_coarse=("n_coarse", "first"), porosity=("porosity", "mean"))
+              .reset_index())
+    tables.append(_table_block(counts, "particle_counts", out,
+                               "Numerical specimens (like Table 2): discs by class and the 2D "
+                               "porosity reached"))
+    tables.append(_table_block(pd.DataFrame([{"parameter": k, "value": v}
+                                             for k, v in asdict(material).items()]),
+                               "micro_parameters", out, "Micro-parameters (like Table 3)"))
+
+    packings, networks, maps, stats = {}, {}, {}, []
+    for h, run_dir in reps.items():
+        d = campaign_dir / run_dir
+        particles = pd.read_csv(d / "particles.csv")
+        packings[h] = pd.DataFrame({"x_mm": particles.x_m * 1e3, "y_mm": particles.y_m * 1e3,
+                                    "r_mm": particles.r_m * 1e3, "class": particles["class"],
+                                    "id": particles["id"]})
+        label = SNAPSHOT_LEVEL if (d / f"contacts_{SNAPSHOT_LEVEL}.csv").exists() else "peak"
+        snapshot = pd.read_csv(d / f"contacts_{label}.csv")
+        networks[h] = (snapshot, packings[h], "0.5 MPa" if label == SNAPSHOT_LEVEL else "at peak")
+        stats.append(dict(fine_fraction=h, snapshot=networks[h][2],
+                          **contact_stats.contact_statistics(snapshot, len(particles))))
+        summary = json.loads((d / "summary.json").read_text())
+        cracks = pd.read_csv(d / "cracks.csv")
+        size = (summary["width_m"] * 1e3, summary["height_m"] * 1e3)
+        macro = crack_stats.macro_crack(cracks, *size)
+        maps[h] = (cracks, macro, size)
+
+    if packings:
+        figs.append(_figure_block(figures.specimens(packings), "specimens", out,
+                                  "Numerical specimens by fine fraction (like Fig. 4): fine discs "
+                                  "orange, coarse grey"))
+    if not curves.empty and (curves["test"] == "triaxial").any():
+        figs.append(_figure_block(figures.stress_strain(curves, table), "stress_strain", out,
+                                  "Deviator stress against axial strain by H at each confining "
+                                  "stress (like Fig. 6); dots mark the peaks"))
+    rel = fits.get("relations", {})
+    if (done["test"] == "triaxial").any():
+        figs.append(_figure_block(figures.modulus(done, rel.get("E_MPa")), "modulus", out,
+                                  "Elastic modulus against H and sigma3 with the fitted Eq. 4 "
+                                  "(like Figs. 7-8)"))
+        figs.append(_figure_block(figures.peak_strength(done), "peak_strength", out,
+                                  "Peak strength sigma1 against H and sigma3 (like Fig. 9)"))
+        figs.append(_figure_block(figures.mohr_coulomb_plane(done, fits.get("mohr_coulomb", [])),
+                                  "mohr_coulomb", out, "sigma1 at peak against sigma3 per H with "
+                                  "each H's Mohr-Coulomb line"))
+        figs.append(_figure_block(figures.strength_relations(fits.get("mohr_coulomb", []), rel),
+                                  "strength_relations", out, "Cohesion and friction angle against "
+                                  "H with Eq. 7 and the piecewise Eq. 8 and its breakpoint "
+                                  "(like Figs. 10-11); bars are one standard error"))
+    if "E_MPa" in rel and "params" in rel["E_MPa"]:
+        e = rel["E_MPa"]
+        tables.append(_table_block(pd.DataFrame([{**{k: v for k, v in e["params"].items()},
+                                                  "R2": e["R2"]},
+                                                 {**{k: v for k, v in e["params_se"].items()},
+                                                  "R2": None}]).assign(row=["value", "std error"]),
+                                   "E_coefficients", out, "Coefficients of Eq. 4 (like Table 4)"))
+    mc = [r for r in fits.get("mohr_coulomb", [])]
+    if mc:
+        tables.append(_table_block(pd.DataFrame(mc), "mohr_coulomb", out,
+                                   "Mohr-Coulomb fits per H (like Table 5), with standard errors; "
+                                   "an H whose fit cannot be trusted shows the reason instead"))
+    if networks:
+        figs.append(_figure_block(figures.contact_network(networks), "contact_network", out,
+                                  "Contact-force network (like Fig. 12): Type I coarse-coarse "
+                                  "green, II fine-coarse red, III fine-fine blue; width by normal "
+                                  "force; at 0.5 MPa axial stress where reached, else at peak"))
+        stats_df = pd.DataFrame(stats)
+        figs.append(_figure_block(figures.contact_counts(stats_df), "contact_counts", out,
+                                  "Contacts by type and coordination number against H (like Fig. 13)"))
+        tables.append(_table_block(stats_df, "contact_statistics", out, "Contact statistics"))
+        figs.append(_figure_block(figures.crack_maps(maps), "crack_maps", out,
+                                  "Broken bonds coloured by the axial strain at which they broke, "
+                                  "with the macro-crack orientation (like Fig. 14)"))
+    if lab_csv is not None:
+        lab = pd.read_csv(lab_csv, comment="#")
+        compare = lab_comparison(table, lab)
+        if not compare.empty:
+            figs.insert(0, _figure_block(figures.lab_comparison(compare), "lab_comparison", out,
+                                         "Simulation against laboratory by H (like Fig. 5), with "
+                                         "the relative gap of each point"))
+            tables.insert(0, _table_block(compare, "lab_comparison", out,
+                                          "Simulation against laboratory, relative gaps in %"))
+
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES / "report")),
+                             autoescape=True, undefined=jinja2.StrictUndefined)
+    versions = sorted({f"{e} {v}" for e, v in zip(done["engine"], done["engine_version"])})
+    page = env.get_template("index.html.j2").render(
+        title=f"rfca campaign {settings['campaign'].get('name', campaign_dir.name)}",
+        warnings=warnings_for(table, fits), figures=figs, tables=tables, source=source,
+        versions=", ".join(versions), rfca_version=__version__,
+        n_done=int((table["status"] == "done").sum()), n_runs=len(table))
+    path = out / "index.html"
+    path.write_text(page)
+    return path

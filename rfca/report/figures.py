@@ -1,0 +1,259 @@
+"""The report's figures, one function each, drawn with matplotlib from campaign data (pure: data
+in, figure out). One colour per fine fraction H in every figure."""
+from __future__ import annotations
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.collections import LineCollection, PatchCollection  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+
+from ..analysis import relations  # noqa: E402
+
+TYPE_COLOURS = {"I": "#2ca02c", "II": "#d62728", "III": "#1f77b4"}   # the paper's green, red, blue
+CLASS_COLOURS = {0: "#e6a13a", 1: "#6b6b6b"}                          # fine, coarse
+
+
+def colour_for_h(h: float):
+    """The colour of a fine fraction, the same in every figure."""
+    return plt.get_cmap("viridis")(0.05 + 0.85 * float(h))
+
+
+def _grid(n: int, size: float = 3.2, aspect: float = 1.0):
+    cols = min(n, 4)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(size * cols, size * aspect * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    return fig, list(axes.flat[:n])
+
+
+def specimens(packings: dict[float, pd.DataFrame]):
+    """Fig. 4: one specimen per H, fine and coarse discs in two colours."""
+    fig, axes = _grid(len(packings), size=2.6, aspect=2.0)
+    for ax, (h, df) in zip(axes, sorted(packings.items())):
+        patches = [Circle((x, y), r) for x, y, r in zip(df.x_mm, df.y_mm, df.r_mm)]
+        colours = [CLASS_COLOURS[int(c)] for c in df["class"]]
+        ax.add_collection(PatchCollection(patches, facecolors=colours, edgecolors="none"))
+        ax.set_xlim((df.x_mm - df.r_mm).min(), (df.x_mm + df.r_mm).max())
+        ax.set_ylim((df.y_mm - df.r_mm).min(), (df.y_mm + df.r_mm).max())
+        ax.set_aspect("equal")
+        ax.set_title(f"H = {h:g}: {int((df['class'] == 0).sum())} fine, "
+                     f"{int((df['class'] == 1).sum())} coarse", fontsize=9, color=colour_for_h(h))
+        ax.set_xlabel("x (mm)")
+    axes[0].set_ylabel("y (mm)")
+    fig.legend(handles=[Circle((0, 0), 1, color=CLASS_COLOURS[0], label="fine"),
+                        Circle((0, 0), 1, color=CLASS_COLOURS[1], label="coarse")],
+               loc="upper right")
+    fig.tight_layout()
+    return fig
+
+
+def stress_strain(curves: pd.DataFrame, table: pd.DataFrame):
+    """Fig. 6: deviator against axial strain by H, one panel per sigma3, peaks marked."""
+    tri = curves[curves["test"] == "triaxial"]
+    levels = sorted(tri["sigma3_MPa_target"].unique())
+    fig, axes = _grid(max(len(levels), 1), size=3.6, aspect=0.85)
+    for ax, s3 in zip(axes, levels):
+        for (h, run), c in tri[tri["sigma3_MPa_target"] == s3].groupby(["fine_fraction", "run_hash"]):
+            ax.plot(c["axial_strain"] * 100, c["deviator_MPa"], color=colour_for_h(h), lw=1.2,
+                    label=f"H = {h:g}")
+            i = int(np.argmax(c["deviator_MPa"].to_numpy()))
+            ax.plot(c["axial_strain"].iloc[i] * 100, c["deviator_MPa"].iloc[i], "o",
+                    color=colour_for_h(h), ms=5, mec="k", mew=0.5)
+        ax.set_title(f"sigma3 = {s3:g} MPa", fontsize=10)
+        ax.set_xlabel("axial strain (%)")
+        ax.set_ylabel("deviator sigma1 - sigma3 (MPa)")
+        ax.grid(alpha=0.3)
+    _dedupe_legend(axes[0])
+    fig.tight_layout()
+    return fig
+
+
+def _dedupe_legend(ax, **kwargs) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    unique = dict(zip(labels, handles))
+    if unique:
+        ax.legend(unique.values(), unique.keys(), fontsize=8, **kwargs)
+
+
+def modulus(table: pd.DataFrame, fit: dict | None):
+    """Figs. 7-8: E against H at each sigma3 with the fitted Eq. 4 surface as lines."""
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    tri = table[(table["test"] == "triaxial") & table["E_MPa"].notna()]
+    s3_levels = sorted(tri["sigma3_MPa"].unique())
+    cmap = plt.get_cmap("plasma")
+    for k, s3 in enumerate(s3_levels):
+        sub = tri[tri["sigma3_MPa"] == s3]
+        colour = cmap(k / max(len(s3_levels) - 1, 1) * 0.85)
+        ax.plot(sub["fine_fraction"], sub["E_MPa"], "o", color=colour, label=f"sigma3 = {s3:g} MPa")
+        if fit and "params" in fit:
+            h = np.linspace(tri["fine_fraction"].min(), tri["fine_fraction"].max(), 100)
+            e = relations.FORMS[fit["form"]].func((h, np.full_like(h, s3)), *fit["params"].values())
+            ax.plot(h, e, "-", color=colour, lw=1)
+    ax.set_xlabel("fine fraction H (-)")
+    ax.set_ylabel("elastic modulus E (MPa)")
+    ax.set_title("E(H, sigma3): points, and Eq. 4 fitted (lines)" if fit and "params" in fit
+                 else "E(H, sigma3) (Eq. 4 not fitted)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def peak_strength(table: pd.DataFrame):
+    """Fig. 9: peak strength (sigma1 at failure) against H at each sigma3."""
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    tri = table[table["test"] == "triaxial"]
+    cmap = plt.get_cmap("plasma")
+    levels = sorted(tri["sigma3_MPa"].unique())
+    for k, s3 in enumerate(levels):
+        sub = tri[tri["sigma3_MPa"] == s3].sort_values("fine_fraction")
+        ax.plot(sub["fine_fraction"], sub["peak_MPa"], "o-", color=cmap(k / max(len(levels) - 1, 1) * 0.85),
+                label=f"sigma3 = {s3:g} MPa")
+    ax.set_xlabel("fine fraction H (-)")
+    ax.set_ylabel("peak strength sigma1 (MPa)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def mohr_coulomb_plane(table: pd.DataFrame, mc: list[dict]):
+    """sigma1 at peak against sigma3 per H, with each H's fitted line sigma1 = sigma_c + K sigma3."""
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    tri = table[table["test"] == "triaxial"]
+    fits = {r["fine_fraction"]: r for r in mc if "error" not in r}
+    for h, sub in tri.groupby("fine_fraction"):
+        ax.plot(sub["sigma3_MPa"], sub["peak_MPa"], "o", color=colour_for_h(h), label=f"H = {h:g}")
+        if h in fits:
+            s3 = np.linspace(0, sub["sigma3_MPa"].max(), 20)
+            ax.plot(s3, fits[h]["sigma_c_MPa"] + fits[h]["K"] * s3, "-", color=colour_for_h(h), lw=1)
+    ax.set_xlabel("sigma3 (MPa)")
+    ax.set_ylabel("sigma1 at peak (MPa)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def strength_relations(mc: list[dict], relations_fit: dict):
+    """Figs. 10-11: c(H) and phi(H) with their fitted relations and the phi breakpoint."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    good = pd.DataFrame([r for r in mc if "error" not in r])
+    for ax, q, label in ((axes[0], "c_MPa", "cohesion c (MPa)"),
+                         (axes[1], "phi_deg", "friction angle phi (deg)")):
+        if good.empty:
+            ax.text(0.5, 0.5, "no trusted Mohr-Coulomb fit", ha="center", transform=ax.transAxes)
+        else:
+            for _, r in good.iterrows():
+                ax.errorbar(r["fine_fraction"], r[q], yerr=r[f"{q}_se"], fmt="o",
+                            color=colour_for_h(r["fine_fraction"]), capsize=3)
+            rel = relations_fit.get(q, {})
+            if "params" in rel:
+                h = np.linspace(good["fine_fraction"].min(), good["fine_fraction"].max(), 200)
+                ax.plot(h, relations.FORMS[rel["form"]].func((h,), *rel["params"].values()), "k-",
+                        lw=1, label=f"{rel['form']} (R2 = {rel['R2']:.3f})")
+                for name, (lo, hi) in rel.get("intervals_95", {}).items():
+                    ax.axvline(rel["params"][name], color="grey", ls="--", lw=1,
+                               label=f"breakpoint H = {rel['params'][name]:.2f}")
+                    ax.axvspan(lo, hi, color="grey", alpha=0.15, label="95% interval")
+                ax.legend(fontsize=8)
+        ax.set_xlabel("fine fraction H (-)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def contact_network(networks: dict[float, tuple[pd.DataFrame, pd.DataFrame, str]]):
+    """Fig. 12: contact-force chains coloured by contact type, width by normal force."""
+    fig, axes = _grid(len(networks), size=2.8, aspect=2.0)
+    for ax, (h, (contacts, particles, label)) in zip(axes, sorted(networks.items())):
+        pos = particles.set_index("id")[["x_mm", "y_mm"]]
+        loaded = contacts[contacts["normal_force_N"] > 0]
+        fmax = loaded["normal_force_N"].max() if len(loaded) else 1.0
+        for t, colour in TYPE_COLOURS.items():
+            sub = loaded[loaded["contact_type"] == t]
+            if sub.empty:
+                continue
+            p1 = pos.loc[sub["id1"]].to_numpy()
+            p2 = pos.loc[sub["id2"]].to_numpy()
+            ax.add_collection(LineCollection(np.stack([p1, p2], axis=1), colors=colour,
+                                             linewidths=0.3 + 2.5 * sub["normal_force_N"] / fmax,
+                                             label=f"Type {t}"))
+        ax.autoscale()
+        ax.set_aspect("equal")
+        ax.set_title(f"H = {h:g} ({label})", fontsize=9, color=colour_for_h(h))
+        ax.set_xlabel("x (mm)")
+    axes[0].set_ylabel("y (mm)")
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+def contact_counts(stats: pd.DataFrame):
+    """Fig. 13: contacts by type and coordination number against H."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for t, colour in TYPE_COLOURS.items():
+        axes[0].plot(stats["fine_fraction"], stats[f"n_type_{t}"], "o-", color=colour, label=f"Type {t}")
+    axes[0].plot(stats["fine_fraction"], stats["n_contacts"], "ks--", label="total")
+    axes[0].set_ylabel("contacts carrying a normal force (-)")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(stats["fine_fraction"], stats["coordination_number"], "ko-")
+    axes[1].set_ylabel("coordination number z = 2 Nc / Np (-)")
+    for ax in axes:
+        ax.set_xlabel("fine fraction H (-)")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def crack_maps(maps: dict[float, tuple[pd.DataFrame, dict, tuple[float, float]]]):
+    """Fig. 14: broken bonds coloured by the axial strain at which they broke, with the macro-crack
+    orientation drawn through the cracks' centroid."""
+    fig, axes = _grid(len(maps), size=2.8, aspect=2.0)
+    mappable = None
+    for ax, (h, (cracks, macro, (w, hgt))) in zip(axes, sorted(maps.items())):
+        if len(cracks):
+            mappable = ax.scatter(cracks["x_mm"], cracks["y_mm"], c=cracks["axial_strain"].abs() * 100,
+                                  cmap="coolwarm", s=6)
+        if macro.get("orientation_deg") is not None:
+            cx, cy = cracks["x_mm"].mean(), cracks["y_mm"].mean()
+            a = math.radians(macro["orientation_deg"])
+            ax.plot([cx - hgt * math.cos(a), cx + hgt * math.cos(a)],
+                    [cy - hgt * math.sin(a), cy + hgt * math.sin(a)], "k--", lw=1)
+        ax.set_xlim(0, w)
+        ax.set_ylim(0, hgt)
+        ax.set_aspect("equal")
+        angle = macro.get("orientation_deg")
+        ax.set_title(f"H = {h:g}: {macro['kind']}" + (f", {angle:.0f} deg" if angle is not None else ""),
+                     fontsize=8, color=colour_for_h(h))
+        ax.set_xlabel("x (mm)")
+    axes[0].set_ylabel("y (mm)")
+    if mappable is not None:
+        fig.colorbar(mappable, ax=axes, label="axial strain at break (%)", shrink=0.8)
+    return fig
+
+
+def lab_comparison(compare: pd.DataFrame):
+    """Fig. 5: simulated against laboratory peak strength and E by H, with the relative gap."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, q, label in ((axes[0], "peak_MPa", "uniaxial strength (MPa)"),
+                         (axes[1], "E_MPa", "elastic modulus E (MPa)")):
+        ax.plot(compare["fine_fraction"], compare[f"{q}_lab"], "ks-", label="laboratory")
+        ax.plot(compare["fine_fraction"], compare[f"{q}_sim"], "o-", color="#1f77b4", label="simulation")
+        for _, r in compare.iterrows():
+            ax.annotate(f"{r[f'{q}_gap_pct']:+.0f}%", (r["fine_fraction"], r[f"{q}_sim"]),
+                        textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
+        ax.set_xlabel("fine fraction H (-)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,132 @@
+"""Campaigns end to end on the real engine: kill -9 and resume, and an external Dask cluster."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from rfca import results
+from tests.conftest import requires_yade
+
+pytestmark = [pytest.mark.engine, requires_yade]
+
+ROOT = Path(__file__).resolve().parents[2]
+SMOKE = ROOT / "campaigns" / "smoke.toml"
+BIN = Path(sys.executable).parent
+
+
+def rfca(*args: str, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen([str(BIN / "rfca"), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, **kwargs)
+
+
+def done_runs(campaign_dir: Path) -> int:
+    return sum(1 for p in (campaign_dir / "runs").glob("*/status.json")
+               if '"done"' in p.read_text()) if (campaign_dir / "runs").exists() else 0
+
+
+def yade_processes() -> list[str]:
+    out = subprocess.run(["pgrep", "-f", "/usr/bin/yade"], capture_output=True, text=True).stdout
+    return out.split()
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("smoke") / "uninterrupted"
+    proc = rfca("campaign", str(SMOKE), "--out", str(out), "--progress", "jsonl")
+    log, _ = proc.communicate(timeout=1500)
+    assert proc.returncode == 0, log
+    assert '"event": "run_finished"' in log and '"eta_s"' in log
+    return out
+
+
+def test_killed_campaign_resumes_to_the_same_results(uninterrupted, tmp_path):
+    out = tmp_path / "killed"
+    proc = rfca("campaign", str(SMOKE), "--out", str(out), "--progress", "quiet",
+                start_new_session=True)
+    deadline = time.time() + 900
+    while done_runs(out) < 2 and time.time() < deadline and proc.poll() is None:
+        time.sleep(1)
+    assert proc.poll() is None, "the campaign ended before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)                  # kill -9, mid-campaign
+    proc.wait()
+    time.sleep(2)
+    assert not yade_processes(), "an engine outlived the killed campaign"
+    status = rfca("status", str(out))
+    text, _ = status.communicate(timeout=60)
+    assert "done" in text and ("pending" in text)
+    n_before = done_runs(out)
+    assert 2 <= n_before < len(results.read_plan(out))
+
+    resumed = rfca("campaign", str(SMOKE), "--out", str(out), "--progress", "quiet")
+    log, _ = resumed.communicate(timeout=1500)
+    assert resumed.returncode == 0, log
+    a = pd.read_csv(uninterrupted / "results.csv")
+    b = pd.read_csv(out / "results.csv")
+    pd.testing.assert_frame_equal(a, b)
+    assert (b["status"] == "done").all()
+    assert (out / "fits.json").exists() and (out / "results.parquet").exists()
+    curves = pd.read_parquet(out / "curves.parquet")
+    assert set(curves["run_hash"]) == set(b["run_hash"])
+
+
+def test_rerun_of_a_finished_campaign_skips_every_run(uninterrupted):
+    started = time.time()
+    proc = rfca("campaign", str(SMOKE), "--out", str(uninterrupted), "--progress", "jsonl")
+    log, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0 and '"run_finished"' not in log, log
+    assert time.time() - started < 120
+
+
+def ancestors(pid: int) -> list[int]:
+    chain = []
+    while pid > 1:
+        status = Path(f"/proc/{pid}/status").read_text()
+        pid = int(next(line.split()[1] for line in status.splitlines() if line.startswith("PPid:")))
+        chain.append(pid)
+    return chain
+
+
+def test_external_dask_scheduler_and_workers(tmp_path):
+    campaign = tmp_path / "two.toml"
+    campaign.write_text(SMOKE.read_text().replace("fine_fractions = [0.3, 0.6]",
+                                                  "fine_fractions = [0.3]")
+                        .replace('tests = ["triaxial", "uct"]', 'tests = ["uct", "tension"]'))
+    sched_file = tmp_path / "scheduler.json"
+    scheduler = subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1",
+                                  "--port", "0", "--no-dashboard", "--scheduler-file",
+                                  str(sched_file)], stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        deadline = time.time() + 60
+        while not sched_file.exists() and time.time() < deadline:
+            time.sleep(0.5)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        worker = subprocess.Popen([str(BIN / "dask"), "worker", address, "--nthreads", "1",
+                                   "--nworkers", "2", "--no-dashboard", "--host", "127.0.0.1"],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        out = tmp_path / "campaign"
+        proc = rfca("campaign", str(campaign), "--out", str(out), "--scheduler", address,
+                    "--progress", "jsonl")
+        log, _ = proc.communicate(timeout=900)
+        assert proc.returncode == 0, log
+        table = pd.read_csv(out / "results.csv")
+        assert len(table) == 2 and (table["status"] == "done").all()
+        # the runs ran in the external workers' processes, not in rfca's own
+        for result_file in (out / "runs").glob("*/result.json"):
+            pid = json.loads(result_file.read_text())["executed_by"]["pid"]
+            assert pid != proc.pid and worker.pid in ancestors(pid)
+    finally:
+        for p in (worker, scheduler):
+            if p is not None:
+                p.terminate()
+                p.wait(timeout=30)
