@@ -30,8 +30,10 @@ LOG_FILE = "engine.log"
 LOG_TAIL_LINES = 30
 
 
-def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LOG_FILE) -> None:
-    """Run the engine in ``workdir``, its output to the log; raise EngineFailed on any failure."""
+def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LOG_FILE) -> float:
+    """Run the engine in ``workdir``, its output to the log; raise EngineFailed on any failure.
+    Returns the engine process's wall time in seconds."""
+    started = time.time()
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     log_path = workdir / log_name
     if shutil.which("setpriv"):
@@ -61,6 +63,7 @@ def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LO
     if COMPLETION_MARKER not in text:
         raise EngineFailed("the deck did not reach its completion marker", str(workdir),
                            log_tail(log_path))
+    return time.time() - started
 
 
 def log_tail(path: Path, lines: int = LOG_TAIL_LINES) -> str:
@@ -95,13 +98,13 @@ def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions
     """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json)."""
     loose = specimen.loose_layers(spec)
     write_inputs(workdir, engine.specimen_inputs(spec, material, options, loose))
-    execute(engine.argv(profile, "specimen.py"), workdir, timeout_s)
+    seconds = execute(engine.argv(profile, "specimen.py"), workdir, timeout_s)
     check_outputs(workdir, engine.expected_specimen_files(),
                   engine.specimen_params(spec, material, options, loose))
     packing, info = engine.read_packing(workdir)
     summary = specimen.summarize(packing, spec, info["height_m"] * 1e3)
     summary.update(compaction_steps=info["steps"], compaction_layers=info["layers"],
-                   final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6,
+                   final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6, engine_process_s=seconds,
                    engine=profile.name, engine_version=profile.version)
     write_json_atomic(workdir / "specimen.json", summary)
     return summary
@@ -115,9 +118,11 @@ def specimen_key(spec: SpecimenSpec, material: Material, options: ModelOptions, 
                        "engine_version": profile.version, "deck_digest": deck_digest(profile.name)})
 
 
-def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile, cache: Path) -> Path:
+def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile,
+                    cache: Path) -> tuple[Path, float]:
     """The compacted specimen of ``run_spec`` in ``cache``, built once and shared by every test,
-    sigma3 and campaign that needs it (a file lock keeps concurrent workers from building twice)."""
+    sigma3 and campaign that needs it (a file lock keeps concurrent workers from building twice).
+    Also returns the engine seconds spent building it in this call (0 on a cache hit)."""
     key = specimen_key(run_spec.specimen, run_spec.material, run_spec.options, engine, profile)
     final = cache / key
     cache.mkdir(parents=True, exist_ok=True)
@@ -125,9 +130,10 @@ def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile, c
         fcntl.flock(lock, fcntl.LOCK_EX)
         status = read_status(final)
         if status is None or status.get("status") != "done":
-            prepare_specimen(run_spec.specimen, final, run_spec.material, run_spec.options,
-                             run_spec.engine, run_spec.timeout_s)
-    return final
+            summary = prepare_specimen(run_spec.specimen, final, run_spec.material,
+                                       run_spec.options, run_spec.engine, run_spec.timeout_s)
+            return final, summary["engine_process_s"]
+    return final, 0.0
 
 
 def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = None,
@@ -154,8 +160,7 @@ def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path
     files = engine.test_inputs(run)
     write_inputs(workdir, files)
     deck = next(iter(files))
-    started = time.time()
-    execute(engine.argv(profile, deck), workdir, run.timeout_s)
+    seconds = execute(engine.argv(profile, deck), workdir, run.timeout_s)
     check_outputs(workdir, engine.expected_test_files(), engine.test_params(run))
     raw = engine.read_outputs(workdir)
     cracks = outputs.cracks_table(raw.breaks, raw.particles)
@@ -171,7 +176,7 @@ def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path
     result["sigma3_MPa"] = run.loading.sigma3_MPa
     result["fine_fraction"] = run.specimen.fine_fraction
     result["rfca_version"] = __version__
-    result["engine_wall_time_s"] = time.time() - started
+    result["engine_process_s"] = seconds
     return result
 
 
@@ -204,12 +209,14 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
     started = time.time()
     try:
         if specimen_cache is None:
-            build_specimen(run_spec.specimen, run_spec.material, run_spec.options, engine, profile,
-                           staging / "specimen", run_spec.timeout_s)
+            specimen_s = build_specimen(run_spec.specimen, run_spec.material, run_spec.options,
+                                        engine, profile, staging / "specimen",
+                                        run_spec.timeout_s)["engine_process_s"]
         else:
-            shutil.copytree(cached_specimen(run_spec, engine, profile, Path(specimen_cache)),
-                            staging / "specimen")
+            cached, specimen_s = cached_specimen(run_spec, engine, profile, Path(specimen_cache))
+            shutil.copytree(cached, staging / "specimen")
         result = run_test(run_spec, engine, profile, staging)
+        result["engine_process_s"] += specimen_s   # both engine processes of this call
         result["wall_time_s"] = time.time() - started
         result["run_hash"] = run_spec.run_hash()
         result["executed_by"] = {"host": socket.gethostname(), "pid": os.getpid()}

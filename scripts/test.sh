@@ -1,6 +1,12 @@
 #!/usr/bin/env bash
-# Set up what is missing, then run the whole test suite (unit tests and real-engine tests).
+# Set up what is missing (also headless Chromium, which the report test drives), then run the
+# whole test suite: unit tests, and real-engine tests on tiny specimens.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
+if ! command -v chromium >/dev/null 2>&1; then
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
+fi
 exec .venv/bin/python -m pytest -q "$@"

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -130,3 +131,28 @@ def test_external_dask_scheduler_and_workers(tmp_path):
             if p is not None:
                 p.terminate()
                 p.wait(timeout=30)
+
+
+def test_report_opens_in_headless_chromium(uninterrupted):
+    page = uninterrupted / "report" / "index.html"
+    html = page.read_text()
+    n_figures = html.count("<img ")
+    assert n_figures >= 8 and "Warnings" in html and "[campaign]" in html
+    for name in ("specimens", "stress_strain", "modulus", "peak_strength", "strength_relations",
+                 "contact_network", "contact_counts", "crack_maps", "lab_comparison"):
+        assert (page.parent / f"{name}.png").exists() and (page.parent / f"{name}.svg").exists()
+    assert (page.parent / "mohr_coulomb.csv").exists()
+    chromium = shutil.which("chromium")
+    assert chromium, "Debian's chromium is needed (scripts/test.sh installs it)"
+    common = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr",
+              "--v=0", "--virtual-time-budget=15000"]
+    dom = subprocess.run([*common, "--dump-dom", page.as_uri()], capture_output=True, text=True,
+                         timeout=180)
+    assert f'data-figures-loaded="{n_figures}/{n_figures}"' in dom.stdout, dom.stdout[-500:]
+    console = [line for line in dom.stderr.splitlines() if "CONSOLE" in line or "Uncaught" in line]
+    assert not console, console
+    shot = page.parent / "screenshot.png"
+    subprocess.run([*common, "--hide-scrollbars", "--window-size=1200,3000",
+                    f"--screenshot={shot}", page.as_uri()], capture_output=True, timeout=180)
+    assert shot.stat().st_size > 50_000
+    print(f"report screenshot: {shot}")
