@@ -20,7 +20,7 @@ class LoadingSpec:
 
     test: str
     sigma3_MPa: float = 0.0
-    strain_rate_per_s: float = 0.8
+    strain_rate_per_s: float = 0.4
     post_peak_drop: float = 0.3        # stop once the load has fallen this fraction below its peak
     max_axial_strain: float = 0.05     # stop here in any case (ductile curves)
     snapshot_stresses_MPa: tuple[float, ...] = (0.5,)

@@ -99,7 +99,8 @@ def test_external_dask_scheduler_and_workers(tmp_path):
     campaign = tmp_path / "two.toml"
     campaign.write_text(SMOKE.read_text().replace("fine_fractions = [0.3, 0.6]",
                                                   "fine_fractions = [0.3]")
-                        .replace('tests = ["triaxial", "uct"]', 'tests = ["uct", "tension"]'))
+                        .replace('tests = ["triaxial", "uct"]', 'tests = ["uct", "tension"]')
+                        .replace('"data/', f'"{SMOKE.parent}/data/'))
     sched_file = tmp_path / "scheduler.json"
     scheduler = subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1",
                                   "--port", "0", "--no-dashboard", "--scheduler-file",

@@ -46,7 +46,7 @@ P = {
     'sigma3_Pa': 0.0,
     'sigma3_tolerance': 0.01,
     'snapshot_stresses_Pa': [500000.0],
-    'strain_rate_per_s': 0.8,
+    'strain_rate_per_s': 0.4,
     'thickness_m': 0.001,
     'timestep_safety': 0.5,
     'unbalanced_tol': 0.01,
