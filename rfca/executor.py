@@ -17,8 +17,16 @@ from .runspec import RunSpec
 PROGRESS_MODES = ("bar", "jsonl", "quiet")
 
 
-def run_task(spec_dict: dict, run_dir: str, specimen_cache: str) -> dict:
-    """One run on a worker; raises on failure so that Dask retries it."""
+def specimen_task(spec_dict: dict, specimen_cache: str) -> str:
+    """Build (or find) one run's specimen in the shared cache, before the runs that need it."""
+    spec = RunSpec.from_dict(spec_dict)
+    engine = get_engine(spec.engine)
+    return str(runner.cached_specimen(spec, engine, engine.profile(), Path(specimen_cache))[0])
+
+
+def run_task(spec_dict: dict, run_dir: str, specimen_cache: str, _specimen: str = "") -> dict:
+    """One run on a worker; raises on failure so that Dask retries it. ``_specimen`` is the
+    specimen task's result: passing it makes Dask start the run only once its specimen exists."""
     spec = RunSpec.from_dict(spec_dict)
     result = runner.run(spec, Path(run_dir), specimen_cache=Path(specimen_cache))
     return {"run_hash": spec.run_hash(), "status": result["status"]}
@@ -101,10 +109,21 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
         client, cluster = _client(scheduler, workers)
         try:
             bar.workers = len(client.scheduler_info()["workers"]) or workers
-            futures = {client.submit(run_task, s.to_dict(), str(results.run_dir(out, s.run_hash())),
-                                     str(out / "specimens"), key=f"rfca-run-{s.run_hash()}",
-                                     retries=campaign.retries, pure=False): s.run_hash()
-                       for s in todo}
+            cache = str(out / "specimens")
+            engine = get_engine(campaign.engine)
+            specimens, futures = {}, {}
+            for s in todo:
+                key = runner.specimen_key(s.specimen, s.material, s.options, engine, profile)
+                if key not in specimens:   # one task per distinct specimen, built first
+                    specimens[key] = client.submit(specimen_task, s.to_dict(), cache,
+                                                   key=f"rfca-specimen-{key}", priority=10**6,
+                                                   retries=campaign.retries, pure=False)
+                # longest runs first (more discs, more confinement): no long run starts last
+                cost = int(1000 * (1 + s.loading.sigma3_MPa) * s.specimen.fine_fraction)
+                future = client.submit(run_task, s.to_dict(), str(results.run_dir(out, s.run_hash())),
+                                       cache, specimens[key], key=f"rfca-run-{s.run_hash()}",
+                                       priority=cost, retries=campaign.retries, pure=False)
+                futures[future] = s.run_hash()
             for future in as_completed(futures):
                 run_hash = futures[future]
                 if future.status == "finished":
