@@ -6,15 +6,13 @@ a rerun of a campaign, or `rfca status`, needs no queue or database.
 from __future__ import annotations
 
 import json
-import os
-import socket
 from pathlib import Path
 
 import pandas as pd
 
 from . import __version__
 from .runspec import RunSpec
-from .workspace import RUNNING_FILE, read_status, write_json_atomic, write_text_atomic
+from .workspace import read_status, staging_alive, write_json_atomic, write_text_atomic
 
 PLAN_FILE = "plan.json"
 RESULT_COLUMNS = ["test", "fine_fraction", "sigma3_MPa", "seed", "E_MPa", "E_R2", "peak_MPa",
@@ -51,27 +49,11 @@ def run_state(campaign_dir: Path, run_hash: str) -> tuple[str, str]:
     if status is not None and status.get("status") == "done":
         return "done", ""
     for staging in final.parent.glob(f".{run_hash}.partial-*"):
-        if _alive(staging / RUNNING_FILE):
+        if staging_alive(staging):
             return "running", ""
     if status is not None:
         return "failed", status.get("reason", "")
     return "pending", ""
-
-
-def _alive(running_file: Path) -> bool:
-    try:
-        info = json.loads(running_file.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):
-        return False
-    if info.get("host") != socket.gethostname():
-        return True   # another machine's worker: trust the marker
-    try:
-        os.kill(int(info["pid"]), 0)
-        return True
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
 
 
 def results_table(campaign_dir: Path, specs: list[RunSpec]) -> pd.DataFrame:

@@ -23,7 +23,8 @@ from .errors import EngineFailed, InputError, ParseError
 from .materials import Material, ModelOptions
 from .runspec import RunSpec, deck_digest, state_hash
 from .specimen import SpecimenSpec
-from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, publish, read_status, staging_dir,
+from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, publish, read_status,
+                        remove_dead_staging, staging_dir,
                         write_json_atomic, write_text_atomic)
 
 LOG_FILE = "engine.log"
@@ -201,6 +202,7 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
                              f"(it holds run {status.get('run_hash')})")
         if status.get("status") == "done":
             return json.loads((out / "result.json").read_text())
+    remove_dead_staging(out)
     staging = staging_dir(out)
     spec_record = dict(run_spec.to_dict(), run_hash=run_spec.run_hash(), rfca_version=__version__)
     write_text_atomic(staging / SPEC_FILE, json.dumps(spec_record, indent=1, sort_keys=True) + "\n")

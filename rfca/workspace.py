@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import socket
 import tempfile
 from pathlib import Path
 
@@ -58,3 +59,27 @@ def publish(staging: Path, final: Path) -> None:
         shutil.rmtree(trash)
     else:
         os.replace(staging, final)
+
+
+def staging_alive(staging: Path) -> bool:
+    """Whether the process building ``staging`` (its running.json) is still alive."""
+    try:
+        info = json.loads((staging / RUNNING_FILE).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return False
+    if info.get("host") != socket.gethostname():
+        return True   # another machine's worker: trust its marker
+    try:
+        os.kill(int(info["pid"]), 0)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+def remove_dead_staging(final: Path) -> None:
+    """Remove what killed attempts at ``final`` left behind (their process is gone)."""
+    for staging in final.parent.glob(f".{final.name}.partial-*"):
+        if not staging_alive(staging):
+            shutil.rmtree(staging, ignore_errors=True)

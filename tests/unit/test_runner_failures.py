@@ -96,3 +96,16 @@ def test_missing_engine_names_the_install_command(monkeypatch):
             Yade().profile()
     finally:
         yade._profile.cache_clear()
+
+
+def test_running_and_dead_attempts_are_told_apart(tmp_path):
+    from rfca.workspace import remove_dead_staging, staging_alive
+    final = tmp_path / "runs" / "abc"
+    live, dead = staging_dir(final), staging_dir(final)
+    write_json_atomic(live / "running.json", {"pid": os.getpid(), "host": os.uname().nodename})
+    child = __import__("subprocess").Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    write_json_atomic(dead / "running.json", {"pid": child.pid, "host": os.uname().nodename})
+    assert staging_alive(live) and not staging_alive(dead)
+    remove_dead_staging(final)
+    assert live.exists() and not dead.exists()
