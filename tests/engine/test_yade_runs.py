@@ -12,13 +12,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rfca import outputs, runner, specimen
-from rfca.runspec import LoadingSpec, RunSpec
+from rfca import outputs, specimen
+from rfca.runspec import RunSpec
 from tests.conftest import requires_yade
+from tests.engine.conftest import SPEC
 
 pytestmark = [pytest.mark.engine, requires_yade]
-
-from tests.engine.conftest import SPEC
 
 
 def load(run_dir: Path, test: str):
