@@ -68,7 +68,7 @@ class Progress:
         else:
             self.failed += 1
         if self.bar is not None:
-            self.bar.update(1 if status == "done" else 0)
+            self.bar.update(1)   # finished, done or failed; the postfix tells which
             if status != "done":
                 self.bar.write(f"run {run_hash} failed: {reason}")
             self._postfix()
