@@ -33,9 +33,17 @@ def done_runs(campaign_dir: Path) -> int:
                if '"done"' in p.read_text()) if (campaign_dir / "runs").exists() else 0
 
 
-def yade_processes() -> list[str]:
+def yade_processes(under: Path) -> list[str]:
+    """YADE processes working in a directory below ``under`` (others on the machine are ignored)."""
     out = subprocess.run(["pgrep", "-f", "/usr/bin/yade"], capture_output=True, text=True).stdout
-    return out.split()
+    pids = []
+    for pid in out.split():
+        try:
+            if os.readlink(f"/proc/{pid}/cwd").startswith(str(under)):
+                pids.append(pid)
+        except OSError:
+            continue
+    return pids
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +67,7 @@ def test_killed_campaign_resumes_to_the_same_results(uninterrupted, tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)                  # kill -9, mid-campaign
     proc.wait()
     time.sleep(2)
-    assert not yade_processes(), "an engine outlived the killed campaign"
+    assert not yade_processes(out), "an engine outlived the killed campaign"
     status = rfca("status", str(out))
     text, _ = status.communicate(timeout=60)
     assert "done" in text and ("pending" in text)
