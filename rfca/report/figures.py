@@ -49,8 +49,8 @@ def specimens(packings: dict[float, pd.DataFrame]):
     axes[0].set_ylabel("y (mm)")
     fig.legend(handles=[Circle((0, 0), 1, color=CLASS_COLOURS[0], label="fine"),
                         Circle((0, 0), 1, color=CLASS_COLOURS[1], label="coarse")],
-               loc="upper right")
-    fig.tight_layout()
+               loc="lower center", ncol=2)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return fig
 
 
