@@ -87,9 +87,9 @@ PROFILES: dict[str, Profile] = {
                 "specimen 12 x 24 mm (paper 50 x 100), fine diameters x3 (0.72-0.81 mm), "
                 "porosity 0.16 (reachable without overlap at that size ratio), 4 layers; "
                 "coarse sizes as the paper. A few hundred discs: for tests."),
-        Profile("quick", 20.0, 40.0, 2.5, 0.15, 8,
-                "specimen 20 x 40 mm (0.4 x the paper's), fine diameters x2.5 (0.6-0.675 mm), "
-                "porosity 0.15; coarse sizes and 8 layers as the paper. 450-1,550 discs."),
+        Profile("quick", 16.0, 32.0, 3.0, 0.16, 8,
+                "specimen 16 x 32 mm (0.32 x the paper's), fine diameters x3 (0.72-0.81 mm), "
+                "porosity 0.16; coarse sizes and 8 layers as the paper. 230-690 discs."),
         Profile("paper", 50.0, 100.0, 1.0, 0.072, 8,
                 "the paper's geometry: 50 x 100 mm, Table 3 sizes, porosity 0.072 implied by "
                 "Table 2's counts, 8 layers. 10,000-64,000 discs."),
