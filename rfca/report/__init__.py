@@ -20,6 +20,7 @@ from . import figures
 
 QUASI_STATIC_LIMIT = 1e-3   # inertial number above which a run is flagged as not quasi-static
 SNAPSHOT_LEVEL = "s0.5MPa"  # the paper's Fig. 12 stress level
+EARLY_PEAK_STRAIN = 1e-4    # a peak before this axial strain is load noise, not failure
 
 
 def representative_runs(table: pd.DataFrame) -> dict[float, str]:
@@ -56,6 +57,11 @@ def warnings_for(table: pd.DataFrame, fits: dict) -> list[str]:
     for r in noisy.itertuples():
         out.append(f"run {r.run_hash} ({r.test}, H = {r.fine_fraction:g}) was not quasi-static: "
                    f"inertial number {r.inertial_number_max:.2g} > {QUASI_STATIC_LIMIT:g}")
+    early = table[(table["status"] == "done") & (table["axial_strain_at_peak"].abs() < EARLY_PEAK_STRAIN)]
+    for r in early.itertuples():
+        out.append(f"run {r.run_hash} ({r.test}, H = {r.fine_fraction:g}, sigma3 = {r.sigma3_MPa:g} MPa) "
+                   f"peaked at {abs(r.axial_strain_at_peak):.1e} axial strain: it stopped on load "
+                   f"noise, not at failure; its peak is not a strength")
     return out
 
 
