@@ -44,6 +44,7 @@ CONTROLS = {
     "sigma3_tolerance": 0.01,      # consolidation: relative stress tolerance
     "sigma3_abs_tolerance_Pa": 2000.0,
     "consolidation_max_steps": 60000,
+    "min_strain_for_stop": 5e-4,   # no post-peak stop before this axial strain (noise at start)
     "seating_max_steps": 40000,
 }
 

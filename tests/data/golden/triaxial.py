@@ -29,6 +29,7 @@ P = {
     'ks_over_kn': 0.8333333333333334,
     'local_damping': 0.7,
     'max_axial_strain': 0.05,
+    'min_strain_for_stop': 0.0005,
     'packing_csv': 'specimen/packing.csv',
     'platen_friction_rad': 0.0,
     'post_peak_drop': 0.3,
@@ -398,8 +399,10 @@ while True:
             peak_rows, peak_rows_load, snapshot_strain['peak'] = contact_rows(), load, eps_a
         peak_load = load
     elif (bonds_at_loading - len(intact) >= min_breaks_post_peak
+          and abs(eps_a) >= P['min_strain_for_stop']
           and load < (1.0 - P['post_peak_drop']) * peak_load):
-        # post-peak only once bonds have broken while loading: load noise near zero is no peak
+        # post-peak only once bonds have broken while loading and the specimen has strained:
+        # load noise at the start is no peak
         stop_reason = 'post_peak_drop'
         break
     if abs(eps_a) >= P['max_axial_strain']:
