@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from . import validate
+from .errors import InputError
 
 BOND_AREA_LAWS = ("pfc2d", "yade")
 
@@ -59,7 +60,7 @@ class ModelOptions:
     def __post_init__(self) -> None:
         validate.choice("bond_area_law", self.bond_area_law, BOND_AREA_LAWS)
         if not isinstance(self.rolling_resistance, bool):
-            raise validate.InputError("rolling_resistance", self.rolling_resistance, "true or false")
+            raise InputError("rolling_resistance", self.rolling_resistance, "true or false")
         validate.number("rolling_stiffness", self.rolling_stiffness, 0, 10)
         validate.number("rolling_strength", self.rolling_strength, 0, 10)
         validate.number("platen_friction_deg", self.platen_friction_deg, 0, 89, unit="deg")

@@ -7,6 +7,7 @@ import json
 from dataclasses import asdict, dataclass, field
 
 from . import validate
+from .errors import InputError
 from .materials import Material, ModelOptions
 from .specimen import SpecimenSpec
 
@@ -29,7 +30,7 @@ class LoadingSpec:
         validate.choice("test", self.test, TESTS)
         validate.number("sigma3_MPa", self.sigma3_MPa, 0, 50, unit="MPa")
         if self.test != "triaxial" and self.sigma3_MPa != 0:
-            raise validate.InputError("sigma3_MPa", self.sigma3_MPa,
+            raise InputError("sigma3_MPa", self.sigma3_MPa,
                                       f"0 for the {self.test} test (confinement needs --test triaxial)")
         validate.number("strain_rate_per_s", self.strain_rate_per_s, 1e-4, 100, unit="1/s")
         validate.number("post_peak_drop", self.post_peak_drop, 0.01, 0.95)
