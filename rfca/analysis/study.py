@@ -51,6 +51,11 @@ def check_table(df: pd.DataFrame, where: str = "results") -> pd.DataFrame:
 
 
 def _trusted(fit_dict: dict, r2: float, label: str, warnings: list[str]) -> dict:
+    se = fit_dict.get("params_se", {})
+    if any(not math.isfinite(v) for v in se.values()):
+        warnings.append(f"{label}: parameter uncertainties cannot be estimated; its coefficients "
+                        "are withheld")
+        return {"error": "untrusted fit: parameter uncertainties cannot be estimated", "R2": r2}
     if not (math.isfinite(r2) and r2 >= MIN_R2):
         warnings.append(f"{label}: R2 = {r2:.3f} is below {MIN_R2}; its coefficients are withheld")
         return {"error": f"untrusted fit: R2 = {r2:.3f} < {MIN_R2}", "R2": r2}
