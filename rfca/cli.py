@@ -29,7 +29,15 @@ def _run(args: argparse.Namespace) -> int:
 
 def _specimen(args: argparse.Namespace) -> int:
     spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
-    summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout)
+    started = time.monotonic()
+
+    def show(record: dict) -> None:
+        elapsed = time.monotonic() - started
+        left = specimen.compaction_eta_s(elapsed, record["layer"], record["layers"])
+        print(f"layer {record['layer']}/{record['layers']} compacted, {elapsed / 60:.1f} min "
+              f"elapsed, about {left / 60:.1f} min left", file=sys.stderr, flush=True)
+
+    summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout, progress=show)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
     return 0
 

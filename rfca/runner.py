@@ -13,12 +13,13 @@ import signal
 import socket
 import subprocess
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 from . import __version__, outputs, specimen
 from .engines import get_engine
-from .engines.base import COMPLETION_MARKER, Engine, EngineProfile
+from .engines.base import COMPLETION_MARKER, PROGRESS_MARKER, Engine, EngineProfile
 from .errors import EngineFailed, InputError, ParseError
 from .materials import Material, ModelOptions
 from .runspec import RunSpec, deck_digest, state_hash
@@ -29,11 +30,14 @@ from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, publish, read_stat
 
 LOG_FILE = "engine.log"
 LOG_TAIL_LINES = 30
+PROGRESS_POLL_S = 2.0
+Progress = Callable[[dict], None]
 
 
-def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LOG_FILE) -> float:
+def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LOG_FILE,
+            progress: Progress | None = None) -> float:
     """Run the engine in ``workdir``, its output to the log; raise EngineFailed on any failure.
-    Returns the engine process's wall time in seconds."""
+    ``progress`` receives each progress record the deck logs. Returns the engine's wall time (s)."""
     started = time.time()
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     log_path = workdir / log_name
@@ -44,7 +48,7 @@ def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LO
         proc = subprocess.Popen(argv, cwd=workdir, stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True)
         try:
-            code = proc.wait(timeout=timeout_s)
+            code = _wait(proc, log_path, timeout_s, progress)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
@@ -65,6 +69,29 @@ def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LO
         raise EngineFailed("the deck did not reach its completion marker", str(workdir),
                            log_tail(log_path))
     return time.time() - started
+
+
+def _wait(proc: subprocess.Popen, log_path: Path, timeout_s: float,
+          progress: Progress | None) -> int:
+    """Wait for the engine, handing the progress records of its log to ``progress`` as they come."""
+    if progress is None:
+        return proc.wait(timeout=timeout_s)
+    deadline = time.monotonic() + timeout_s
+    pending = ""
+    with open(log_path, errors="replace") as log:
+        while True:
+            try:
+                code = proc.wait(timeout=max(0.0, min(PROGRESS_POLL_S, deadline - time.monotonic())))
+            except subprocess.TimeoutExpired:
+                if time.monotonic() >= deadline:
+                    raise
+                code = None
+            *lines, pending = (pending + log.read()).split("\n")
+            for line in lines:
+                if line.startswith(PROGRESS_MARKER):
+                    progress(json.loads(line[len(PROGRESS_MARKER):]))
+            if code is not None:
+                return code
 
 
 def log_tail(path: Path, lines: int = LOG_TAIL_LINES) -> str:
@@ -95,11 +122,13 @@ def write_inputs(workdir: Path, files: dict[str, str]) -> None:
 
 
 def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions, engine: Engine,
-                   profile: EngineProfile, workdir: Path, timeout_s: float) -> dict:
-    """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json)."""
+                   profile: EngineProfile, workdir: Path, timeout_s: float,
+                   progress: Progress | None = None) -> dict:
+    """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json).
+    ``progress`` receives a record per compacted layer."""
     loose = specimen.loose_layers(spec)
     write_inputs(workdir, engine.specimen_inputs(spec, material, options, loose))
-    seconds = execute(engine.argv(profile, "specimen.py"), workdir, timeout_s)
+    seconds = execute(engine.argv(profile, "specimen.py"), workdir, timeout_s, progress=progress)
     check_outputs(workdir, engine.expected_specimen_files(),
                   engine.specimen_params(spec, material, options, loose))
     packing, info = engine.read_packing(workdir)
@@ -139,14 +168,14 @@ def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile,
 
 def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = None,
                      options: ModelOptions | None = None, engine_name: str = "yade",
-                     timeout_s: float = 7200.0) -> dict:
+                     timeout_s: float = 7200.0, progress: Progress | None = None) -> dict:
     """Build a specimen alone into ``out`` (used to check the paper-size packings)."""
     engine = get_engine(engine_name)
     profile = engine.profile()
     staging = staging_dir(Path(out))
     try:
         summary = build_specimen(spec, material or Material(), options or ModelOptions(), engine,
-                                 profile, staging, timeout_s)
+                                 profile, staging, timeout_s, progress)
         write_json_atomic(staging / STATUS_FILE, {"status": "done"})
         return summary
     except (EngineFailed, ParseError) as exc:

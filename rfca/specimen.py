@@ -103,6 +103,13 @@ def profile(name: str) -> Profile:
     return PROFILES[name]
 
 
+def compaction_eta_s(elapsed_s: float, layers_done: int, layers: int) -> float:
+    """Seconds left in a layered compaction: a layer costs in proportion to the discs already in
+    the box, so layer k costs about k units (equal layers, similar steps per layer)."""
+    done = layers_done * (layers_done + 1) / 2
+    return elapsed_s * (layers * (layers + 1) / 2 - done) / done
+
+
 def particle_counts(spec: SpecimenSpec) -> tuple[int, int]:
     """(N_fine, N_coarse) by the paper's Eq. 2-3, 2D area fractions, rounded to the nearest disc."""
     solid = spec.width_mm * spec.height_mm * (1.0 - spec.porosity)

@@ -16,6 +16,7 @@ import pandas as pd
 
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 COMPLETION_MARKER = "RFCA_DECK_COMPLETE"
+PROGRESS_MARKER = "RFCA_PROGRESS"  # followed by a JSON object on the same log line
 
 
 class Literal(str):

@@ -34,7 +34,9 @@ CONTROLS = {
     "check_interval": 20,          # steps between compaction checks
     "unbalanced_tol": 0.01,        # unbalanced force ratio taken as static equilibrium
     "relax_steps": 4000,           # cap on settling steps after each layer
-    "compaction_step_fraction": 0.003,   # top wall moves at most this * r_min per step
+    "compaction_step_fraction": 0.01,    # top wall moves at most this * area-weighted mean r per step
+    "compaction_max_steps": 100000,      # cap on compaction steps per layer
+    "compaction_stiffness_factor": 0.1,  # contact stiffness while compacting / true stiffness
     "compaction_dt_factor": 10.0,  # mass-scaled compaction timestep / finest disc's timestep
     "record_interval": 25,         # steps between curve records
     "scan_every_records": 8,       # bond-break scans every this many records
@@ -75,8 +77,9 @@ class Yade:
         )
         p.update({k: CONTROLS[k] for k in ("timestep_safety", "check_interval", "unbalanced_tol",
                                            "relax_steps", "compaction_step_fraction",
-                                           "compaction_dt_factor", "servo_gain",
-                                           "servo_max_step_fraction", "seating_max_steps")})
+                                           "compaction_max_steps", "compaction_dt_factor",
+                                           "compaction_stiffness_factor",
+                                           "servo_gain", "seating_max_steps")})
         return p
 
     def specimen_inputs(self, spec: SpecimenSpec, material: Material, options: ModelOptions,

@@ -1,4 +1,4 @@
-"""A stand-in engine for error-handling unit tests only: it crashes, hangs or reports NaN."""
+"""A stand-in engine for error-handling unit tests only: it crashes, hangs, reports NaN or logs progress."""
 import sys
 import time
 
@@ -12,5 +12,11 @@ if mode == "hang":
 if mode == "nan":
     print("RFCA_NAN at iteration 12", flush=True)
     sys.exit(3)
+if mode == "progress":
+    for layer in (1, 2):
+        print('RFCA_PROGRESS {"layer": %d, ' % layer, end="", flush=True)   # a line written in two parts
+        time.sleep(0.2)
+        print('"layers": 2}', flush=True)
+    sys.exit(0)
 if mode == "incomplete":
     sys.exit(0)

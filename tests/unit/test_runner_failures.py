@@ -109,3 +109,17 @@ def test_running_and_dead_attempts_are_told_apart(tmp_path):
     assert staging_alive(live) and not staging_alive(dead)
     remove_dead_staging(final)
     assert live.exists() and not dead.exists()
+
+
+def test_progress_records_reach_the_caller_while_the_engine_runs(tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    records = []
+    with pytest.raises(EngineFailed, match="completion marker"):
+        runner.execute([sys.executable, str(FAKE), "progress"], tmp_path, 30.0,
+                       progress=records.append)
+    assert records == [{"layer": 1, "layers": 2}, {"layer": 2, "layers": 2}]
+
+
+def test_timeout_is_enforced_while_progress_is_followed(tmp_path):
+    with pytest.raises(EngineFailed, match="timeout after 1 s"):
+        runner.execute([sys.executable, str(FAKE), "hang"], tmp_path, 1.0, progress=print)

@@ -74,3 +74,9 @@ def test_bad_specimen_values_name_the_field_and_range(field, value):
 def test_unknown_profile_lists_choices():
     with pytest.raises(InputError, match="tiny, quick, paper"):
         specimen.profile("huge")
+
+
+def test_compaction_eta_weights_later_layers_by_the_discs_they_hold():
+    # 8 equal layers: layer k costs k units, 36 in all; after 3 layers (6 units) in 60 s, 30 are left
+    assert specimen.compaction_eta_s(60.0, 3, 8) == pytest.approx(300.0)
+    assert specimen.compaction_eta_s(60.0, 8, 8) == 0.0

@@ -12,7 +12,9 @@ import sys
 P = {
     'check_interval': 20,
     'compaction_dt_factor': 10.0,
-    'compaction_step_fraction': 0.003,
+    'compaction_max_steps': 100000,
+    'compaction_step_fraction': 0.01,
+    'compaction_stiffness_factor': 0.1,
     'compaction_stress_Pa': 500000.0,
     'density_kg_m3': 2500.0,
     'ks_over_kn': 0.8333333333333334,
@@ -27,7 +29,6 @@ P = {
     'seating_max_steps': 40000,
     'seating_stress_Pa': 50000.0,
     'servo_gain': 0.5,
-    'servo_max_step_fraction': 0.002,
     'thickness_m': 0.001,
     'timestep_safety': 0.5,
     'unbalanced_tol': 0.01,
@@ -109,10 +110,10 @@ def wall_stiffness(body_id):
     return sum(i.phys.kn for i in O.interactions.withBody(body_id) if i.isReal)
 
 
-def servo_velocity(force_error, stiffness, interval):
+def servo_velocity(force_error, stiffness, interval, max_step):
     """Wall speed that removes gain * force_error / stiffness of displacement per servo interval,
-    capped at servo_max_step_fraction * r_min per step (> 0: move towards the specimen)."""
-    v_max = P['servo_max_step_fraction'] * R_MIN / O.dt
+    capped at max_step metres per step (> 0: move towards the specimen)."""
+    v_max = max_step / O.dt
     if stiffness > 0:
         v = P['servo_gain'] * force_error / stiffness / (O.dt * interval)
     else:
@@ -135,7 +136,8 @@ def disc_ids():
 # Layered filling and compaction (paper section 3.1): each layer's loose discs (loose.csv) are
 # dropped into a fill box above the specimen, and the top wall compacts them until the solid area
 # below it reaches the target porosity, or the wall stress reaches the compaction cap. Contacts are
-# frictionless and unbonded while compacting, so the packing can densify.
+# frictionless, unbonded and softer (compaction_stiffness_factor) while compacting, so the packing
+# can densify in few steps; the true stiffness is restored before the packing is seated.
 W = P['width_m']
 loose = read_csv('loose.csv')
 layers = sorted({int(row['layer']) for row in loose})
@@ -146,6 +148,22 @@ top = add_wall((0.5 * W, 0.0, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF
 left = add_wall((-WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
 right = add_wall((W + WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
 install_engines()
+
+
+def scale_stiffness(factor):
+    """Scale the stiffness of every material and every existing contact by ``factor``."""
+    for material in O.materials:
+        material.young *= factor
+    for i in O.interactions:
+        if i.isReal:
+            i.phys.kn *= factor
+            i.phys.ks *= factor
+            i.phys.kr *= factor
+            i.phys.ktw *= factor
+
+
+# The wall's steps needed scale with stiffness / stress: a softer packing yields in fewer steps.
+scale_stiffness(P['compaction_stiffness_factor'])
 
 
 def top_face():
@@ -169,9 +187,32 @@ def relax(max_steps):
             break
 
 
+def compact(stress, stop_height, max_steps):
+    """Servo the top wall towards ``stress`` (Pa) but not below ``stop_height``; returns why it
+    stopped: 'target_porosity' (the wall reached stop_height), 'stress_cap' (the packing holds the
+    stress at rest) or 'step_cap'. The servo, not a speed limit, keeps the wall from ramming the
+    loose discs: it backs off whenever their resistance, static or dynamic, exceeds the stress."""
+    for _ in range(max_steps // P['check_interval']):
+        if top_face() <= stop_height:
+            return 'target_porosity'
+        error = stress * W * THICKNESS - wall_force(top, 1)
+        v = servo_velocity(error, wall_stiffness(top), P['check_interval'], MAX_STEP)
+        # land on the target height: slow down over the last 200 steps' worth of travel
+        v = min(v, max(0.05 * MAX_STEP / O.dt, (top_face() - stop_height) / (200 * O.dt)))
+        O.bodies[top].state.vel = Vector3(0, -v, 0)
+        advance(P['check_interval'])
+        check_finite(top_stress())
+        if abs(top_stress() - stress) < 0.05 * stress and utils.unbalancedForce() < P['unbalanced_tol']:
+            return 'stress_cap'
+    return 'step_cap'
+
+
 solid_area = 0.0
 layer_log = []
-R_MIN = min(float(row['r_m']) for row in loose)
+# The wall's largest step is a fraction of the area-weighted mean radius, the grain size that
+# carries its load (the finest radius would make a paper-size specimen take ~9x the steps).
+R_LOAD = sum(float(row['r_m']) ** 3 for row in loose) / sum(float(row['r_m']) ** 2 for row in loose)
+MAX_STEP = P['compaction_step_fraction'] * R_LOAD
 for layer in layers:
     rows = [row for row in loose if int(row['layer']) == layer]
     base = top_face() if layer else 0.0
@@ -191,33 +232,21 @@ for layer in layers:
         newton.densityScaling = True
         stepper.timeStepUpdateInterval = 1   # scaled masses must follow every new contact
     advance(1)
-    reason = 'target_porosity'
-    while top_face() > target:
-        v_max = P['compaction_step_fraction'] * R_MIN / O.dt
-        speed = min(v_max, max(0.05 * v_max, (top_face() - target) / (200 * O.dt)))
-        O.bodies[top].state.vel = Vector3(0, -speed, 0)
-        advance(P['check_interval'])
-        check_finite(top_stress())
-        if top_stress() > P['compaction_stress_Pa']:
-            relax(P['relax_steps'])   # a transient spike is not the packing's resistance
-            if top_stress() > P['compaction_stress_Pa']:
-                reason = 'stress_cap'
-                break
+    reason = compact(P['compaction_stress_Pa'], target, P['compaction_max_steps'])
     relax(P['relax_steps'])
     layer_log.append({'layer': layer, 'target_height_m': target, 'reached_height_m': top_face(),
                       'stop': reason, 'wall_stress_Pa': top_stress(), 'iter': O.iter})
+    print('RFCA_PROGRESS ' + json.dumps({'stage': 'compaction', 'layer': len(layer_log),
+                                         'layers': len(layers), 'iter': O.iter}))
+    sys.stdout.flush()
 
 # Seat the packing at a small stress so that every disc belongs to the contact network: a packing
-# looser than its jamming point would otherwise float apart and could not be bonded.
+# looser than its jamming point would otherwise float apart and could not be bonded. Unload to it
+# while soft, restore the true stiffness, and seat again so the overlaps are the true ones.
 seating = P['seating_stress_Pa']
-for _ in range(P['seating_max_steps'] // P['check_interval']):
-    error = seating * W * THICKNESS - wall_force(top, 1)
-    O.bodies[top].state.vel = Vector3(0, -servo_velocity(error, wall_stiffness(top),
-                                                         P['check_interval']), 0)
-    advance(P['check_interval'])
-    check_finite(top_stress())
-    if abs(top_stress() - seating) < 0.05 * seating and utils.unbalancedForce() < P['unbalanced_tol']:
-        break
+compact(seating, 0.0, P['seating_max_steps'])
+scale_stiffness(1.0 / P['compaction_stiffness_factor'])
+compact(seating, 0.0, P['seating_max_steps'])
 O.bodies[top].state.vel = Vector3(0, 0, 0)
 discs = disc_ids()
 escaped = [i for i in discs if not (0.0 <= O.bodies[i].state.pos[0] <= W

@@ -18,7 +18,9 @@ P = {
     'bond_tensile_Pa': 300000.0,
     'check_interval': 20,
     'compaction_dt_factor': 10.0,
-    'compaction_step_fraction': 0.003,
+    'compaction_max_steps': 100000,
+    'compaction_step_fraction': 0.01,
+    'compaction_stiffness_factor': 0.1,
     'consolidation_max_steps': 60000,
     'contact_kn_over_ks': 1.2,
     'contact_modulus_Pa': 75000000.0,
@@ -128,10 +130,10 @@ def wall_stiffness(body_id):
     return sum(i.phys.kn for i in O.interactions.withBody(body_id) if i.isReal)
 
 
-def servo_velocity(force_error, stiffness, interval):
+def servo_velocity(force_error, stiffness, interval, max_step):
     """Wall speed that removes gain * force_error / stiffness of displacement per servo interval,
-    capped at servo_max_step_fraction * r_min per step (> 0: move towards the specimen)."""
-    v_max = P['servo_max_step_fraction'] * R_MIN / O.dt
+    capped at max_step metres per step (> 0: move towards the specimen)."""
+    v_max = max_step / O.dt
     if stiffness > 0:
         v = P['servo_gain'] * force_error / stiffness / (O.dt * interval)
     else:
