@@ -79,7 +79,7 @@ class Yade:
                                            "relax_steps", "compaction_step_fraction",
                                            "compaction_max_steps", "compaction_dt_factor",
                                            "compaction_stiffness_factor",
-                                           "servo_gain", "seating_max_steps")})
+                                           "servo_gain", "servo_interval", "seating_max_steps")})
         return p
 
     def specimen_inputs(self, spec: SpecimenSpec, material: Material, options: ModelOptions,

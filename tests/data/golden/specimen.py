@@ -29,6 +29,7 @@ P = {
     'seating_max_steps': 40000,
     'seating_stress_Pa': 50000.0,
     'servo_gain': 0.5,
+    'servo_interval': 2,
     'thickness_m': 0.001,
     'timestep_safety': 0.5,
     'unbalanced_tol': 0.01,
@@ -192,15 +193,15 @@ def compact(stress, stop_height, max_steps):
     stopped: 'target_porosity' (the wall reached stop_height), 'stress_cap' (the packing holds the
     stress at rest) or 'step_cap'. The servo, not a speed limit, keeps the wall from ramming the
     loose discs: it backs off whenever their resistance, static or dynamic, exceeds the stress."""
-    for _ in range(max_steps // P['check_interval']):
+    for _ in range(max_steps // P['servo_interval']):
         if top_face() <= stop_height:
             return 'target_porosity'
         error = stress * W * THICKNESS - wall_force(top, 1)
-        v = servo_velocity(error, wall_stiffness(top), P['check_interval'], MAX_STEP)
+        v = servo_velocity(error, wall_stiffness(top), P['servo_interval'], MAX_STEP)
         # land on the target height: slow down over the last 200 steps' worth of travel
         v = min(v, max(0.05 * MAX_STEP / O.dt, (top_face() - stop_height) / (200 * O.dt)))
         O.bodies[top].state.vel = Vector3(0, -v, 0)
-        advance(P['check_interval'])
+        advance(P['servo_interval'])
         check_finite(top_stress())
         if abs(top_stress() - stress) < 0.05 * stress and utils.unbalancedForce() < P['unbalanced_tol']:
             return 'stress_cap'
@@ -241,10 +242,9 @@ for layer in layers:
     sys.stdout.flush()
 
 # Seat the packing at a small stress so that every disc belongs to the contact network: a packing
-# looser than its jamming point would otherwise float apart and could not be bonded. Unload to it
-# while soft, restore the true stiffness, and seat again so the overlaps are the true ones.
+# looser than its jamming point would otherwise float apart and could not be bonded. The true
+# stiffness is restored first, so the packing springs back from the soft stage's overlaps.
 seating = P['seating_stress_Pa']
-compact(seating, 0.0, P['seating_max_steps'])
 scale_stiffness(1.0 / P['compaction_stiffness_factor'])
 compact(seating, 0.0, P['seating_max_steps'])
 O.bodies[top].state.vel = Vector3(0, 0, 0)
