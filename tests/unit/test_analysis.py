@@ -178,3 +178,15 @@ def test_broken_versus_strain_is_cumulative_by_mode_and_type():
     table = cracks.broken_versus_strain(df, n_points=4)
     assert list(table["broken"]) == [0, 1, 2, 3]
     assert table["broken_tensile"].iloc[-1] == 2 and table["broken_III"].iloc[-1] == 2
+
+
+def test_a_fit_whose_uncertainties_cannot_be_estimated_withholds_numbers():
+    # E known only at sigma3 = 0: Eq. 4's sigma3 terms are not determined by the data
+    df = _table5_results()
+    df.loc[df.sigma3_MPa > 0, "E_MPa"] = np.nan
+    with pytest.warns(Warning):   # scipy: covariance of the parameters could not be estimated
+        fits = study.fit_results(df)
+    assert fits["relations"]["E_MPa"] == {
+        "error": "untrusted fit: parameter uncertainties cannot be estimated",
+        "R2": pytest.approx(1.0)}
+    assert any("uncertainties cannot be estimated" in w for w in fits["warnings"])
