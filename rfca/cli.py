@@ -29,11 +29,17 @@ def _run(args: argparse.Namespace) -> int:
 
 def _specimen(args: argparse.Namespace) -> int:
     spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
-    started = time.monotonic()
+    started, first = time.monotonic(), 0
 
     def show(record: dict) -> None:
+        nonlocal started, first
+        if record.get("stage") == "resumed":
+            started, first = time.monotonic(), record["layer"]
+            print(f"resumed from an earlier attempt after layer {first}/{record['layers']}",
+                  file=sys.stderr, flush=True)
+            return
         elapsed = time.monotonic() - started
-        left = specimen.compaction_eta_s(elapsed, record["layer"], record["layers"])
+        left = specimen.compaction_eta_s(elapsed, record["layer"], record["layers"], first)
         print(f"layer {record['layer']}/{record['layers']} compacted, {elapsed / 60:.1f} min "
               f"elapsed, about {left / 60:.1f} min left", file=sys.stderr, flush=True)
 

@@ -25,7 +25,7 @@ from .materials import Material, ModelOptions
 from .runspec import RunSpec, deck_digest, state_hash
 from .specimen import SpecimenSpec
 from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, publish, read_status,
-                        remove_dead_staging, staging_dir,
+                        remove_dead_staging, staging_alive, staging_dir,
                         write_json_atomic, write_text_atomic)
 
 LOG_FILE = "engine.log"
@@ -121,13 +121,30 @@ def write_inputs(workdir: Path, files: dict[str, str]) -> None:
         (workdir / name).write_text(text)
 
 
+def resume_checkpoint(workdir: Path, inputs: dict[str, str], names: list[str],
+                      previous: list[Path]) -> Path | None:
+    """Copy the checkpoint of the first earlier attempt that ran exactly these inputs into
+    ``workdir``, so the deck resumes after its last finished layer; returns that attempt."""
+    for old in previous:
+        if all((old / name).is_file() for name in names) and all(
+                (old / name).is_file() and (old / name).read_text() == text
+                for name, text in inputs.items()):
+            for name in names:
+                shutil.copy2(old / name, workdir / name)
+            return old
+    return None
+
+
 def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions, engine: Engine,
                    profile: EngineProfile, workdir: Path, timeout_s: float,
-                   progress: Progress | None = None) -> dict:
+                   progress: Progress | None = None, previous: list[Path] = ()) -> dict:
     """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json).
-    ``progress`` receives a record per compacted layer."""
+    ``progress`` receives a record per compacted layer; the compaction resumes from the
+    checkpoint of an earlier attempt in ``previous`` that had the same inputs."""
     loose = specimen.loose_layers(spec)
-    write_inputs(workdir, engine.specimen_inputs(spec, material, options, loose))
+    inputs = engine.specimen_inputs(spec, material, options, loose)
+    write_inputs(workdir, inputs)
+    resume_checkpoint(workdir, inputs, engine.checkpoint_files(), list(previous))
     seconds = execute(engine.argv(profile, "specimen.py"), workdir, timeout_s, progress=progress)
     check_outputs(workdir, engine.expected_specimen_files(),
                   engine.specimen_params(spec, material, options, loose))
@@ -172,17 +189,25 @@ def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = 
     """Build a specimen alone into ``out`` (used to check the paper-size packings)."""
     engine = get_engine(engine_name)
     profile = engine.profile()
-    staging = staging_dir(Path(out))
+    out = Path(out)
+    # earlier attempts that stopped (failed, timed out or killed) keep their layer checkpoints
+    previous = [p for p in (out, *sorted(out.parent.glob(f".{out.name}.partial-*")))
+                if p.is_dir() and not staging_alive(p)]
+    staging = staging_dir(out)
+    write_json_atomic(staging / RUNNING_FILE, {"pid": os.getpid(), "host": socket.gethostname(),
+                                               "started": time.time()})
     try:
         summary = build_specimen(spec, material or Material(), options or ModelOptions(), engine,
-                                 profile, staging, timeout_s, progress)
+                                 profile, staging, timeout_s, progress, previous)
         write_json_atomic(staging / STATUS_FILE, {"status": "done"})
         return summary
     except (EngineFailed, ParseError) as exc:
         write_json_atomic(staging / STATUS_FILE, {"status": "failed", "reason": str(exc)})
         raise
     finally:
-        publish(staging, Path(out))
+        (staging / RUNNING_FILE).unlink(missing_ok=True)
+        publish(staging, out)
+        remove_dead_staging(out)   # the new attempt holds the newest checkpoint
 
 
 def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path) -> dict:

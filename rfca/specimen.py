@@ -103,11 +103,14 @@ def profile(name: str) -> Profile:
     return PROFILES[name]
 
 
-def compaction_eta_s(elapsed_s: float, layers_done: int, layers: int) -> float:
-    """Seconds left in a layered compaction: a layer costs in proportion to the discs already in
-    the box, so layer k costs about k units (equal layers, similar steps per layer)."""
-    done = layers_done * (layers_done + 1) / 2
-    return elapsed_s * (layers * (layers + 1) / 2 - done) / done
+def compaction_eta_s(elapsed_s: float, layers_done: int, layers: int, first: int = 0) -> float:
+    """Seconds left in a layered compaction that has compacted layers first+1 .. layers_done in
+    ``elapsed_s``: a layer costs in proportion to the discs already in the box, so layer k costs
+    about k units (equal layers, similar steps per layer)."""
+    def units(n: int) -> float:
+        return n * (n + 1) / 2
+    done = units(layers_done) - units(first)
+    return elapsed_s * (units(layers) - units(layers_done)) / done if done > 0 else math.nan
 
 
 def particle_counts(spec: SpecimenSpec) -> tuple[int, int]:

@@ -95,6 +95,9 @@ class Yade:
     def expected_specimen_files(self) -> list[str]:
         return ["packing.csv", "packing.json", "echo.json"]
 
+    def checkpoint_files(self) -> list[str]:
+        return ["checkpoint.yade.gz", "checkpoint.json"]
+
     def read_packing(self, workdir: Path) -> tuple[pd.DataFrame, dict]:
         """The compacted packing in mm, and the compaction record."""
         df = _read_csv(workdir / "packing.csv")

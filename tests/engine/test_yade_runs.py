@@ -12,8 +12,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rfca import outputs, specimen
+from rfca import outputs, runner, specimen
 from rfca.runspec import RunSpec
+from rfca.workspace import read_status
 from tests.conftest import requires_yade
 from tests.engine.conftest import SPEC
 
@@ -85,6 +86,34 @@ def test_counts_match_eq_2_3_and_the_specimen_is_reported(runs):
     assert summary["layer_porosity_spread"] < 0.1
     assert summary["overlap_max_rel"] < 0.05
     assert abs(summary["porosity"] - SPEC.porosity) < 0.03
+
+
+class Interrupted(Exception):
+    """Stands for a killed session while a specimen compacts."""
+
+
+def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, tmp_path,
+                                                                         monkeypatch):
+    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    out = tmp_path / "specimen"
+
+    def interrupt(record):
+        raise Interrupted
+
+    with pytest.raises(Interrupted):
+        runner.prepare_specimen(SPEC, out, progress=interrupt)
+    assert read_status(out) is None and (out / "checkpoint.json").exists()
+    records = []
+    summary = runner.prepare_specimen(SPEC, out, progress=records.append)
+    assert records[0]["stage"] == "resumed" and records[0]["layer"] >= 1
+    assert [r["layer"] for r in records[1:]] == list(range(records[0]["layer"] + 1,
+                                                            SPEC.n_layers + 1))
+    assert read_status(out)["status"] == "done"
+    assert not (out / "checkpoint.json").exists()   # a finished specimen carries no checkpoint
+    # the same specimen as built in one go, up to round-off growing after the reload
+    whole = json.loads((runs["uct"] / "specimen" / "specimen.json").read_text())
+    assert (summary["n_fine"], summary["n_coarse"]) == (whole["n_fine"], whole["n_coarse"])
+    assert summary["porosity"] == pytest.approx(whole["porosity"], abs=0.005)
 
 
 def test_run_directory_is_self_describing(runs):

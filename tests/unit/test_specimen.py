@@ -80,3 +80,5 @@ def test_compaction_eta_weights_later_layers_by_the_discs_they_hold():
     # 8 equal layers: layer k costs k units, 36 in all; after 3 layers (6 units) in 60 s, 30 are left
     assert specimen.compaction_eta_s(60.0, 3, 8) == pytest.approx(300.0)
     assert specimen.compaction_eta_s(60.0, 8, 8) == 0.0
+    # resumed after layer 6: layer 7 (7 units) took 70 s, layer 8 (8 units) is left
+    assert specimen.compaction_eta_s(70.0, 7, 8, first=6) == pytest.approx(80.0)

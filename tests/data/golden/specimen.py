@@ -139,16 +139,22 @@ def disc_ids():
 # below it reaches the target porosity, or the wall stress reaches the compaction cap. Contacts are
 # frictionless, unbonded and softer (compaction_stiffness_factor) while compacting, so the packing
 # can densify in few steps; the true stiffness is restored before the packing is seated.
+# After each layer the whole simulation is saved (checkpoint.yade.gz, with the deck's own state in
+# checkpoint.json); a rerun in the same directory resumes after the last saved layer.
+import os
 W = P['width_m']
 loose = read_csv('loose.csv')
 layers = sorted({int(row['layer']) for row in loose})
-materials, wall_material = make_materials(0.0, False)
-tall = 4.0 * P['max_fill_height_m'] * len(layers)
-bottom = add_wall((0.5 * W, -WALL_HALF, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF), wall_material)
-top = add_wall((0.5 * W, 0.0, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF), wall_material)
-left = add_wall((-WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
-right = add_wall((W + WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
-install_engines()
+CHECKPOINT, CHECKPOINT_STATE = 'checkpoint.yade.gz', 'checkpoint.json'
+
+
+def save_checkpoint(state):
+    """Save the simulation and ``state`` atomically: a kill mid-save leaves the last checkpoint."""
+    O.save('tmp-' + CHECKPOINT)
+    os.replace('tmp-' + CHECKPOINT, CHECKPOINT)
+    with open('tmp-' + CHECKPOINT_STATE, 'w') as f:
+        json.dump(state, f)
+    os.replace('tmp-' + CHECKPOINT_STATE, CHECKPOINT_STATE)
 
 
 def scale_stiffness(factor):
@@ -163,8 +169,38 @@ def scale_stiffness(factor):
             i.phys.ktw *= factor
 
 
-# The wall's steps needed scale with stiffness / stress: a softer packing yields in fewer steps.
-scale_stiffness(P['compaction_stiffness_factor'])
+def mass_scaling(dt, target_dt):
+    """Mass scaling (YADE's densityScaling) for this geometric stage only: every disc gets the
+    timestep target_dt (compaction_dt_factor times the finest disc's); the test stage uses true
+    masses."""
+    O.dt = dt
+    stepper.targetDt = target_dt
+    stepper.densityScaling = True
+    newton.densityScaling = True
+    stepper.timeStepUpdateInterval = 1   # scaled masses must follow every new contact
+
+
+if os.path.exists(CHECKPOINT_STATE):
+    O.load(CHECKPOINT)   # bodies, contacts, materials (still soft) and labelled engines
+    with open(CHECKPOINT_STATE) as f:
+        saved = json.load(f)
+    materials = {FINE: saved['materials'][0], COARSE: saved['materials'][1]}
+    top = saved['top']
+    mass_scaling(saved['dt'], saved['target_dt'])   # not all of it is kept by O.save
+    solid_area, layer_log = saved['solid_area'], saved['layer_log']
+    print('RFCA_PROGRESS ' + json.dumps({'stage': 'resumed', 'layer': len(layer_log),
+                                         'layers': len(layers), 'iter': O.iter}))
+else:
+    materials, wall_material = make_materials(0.0, False)
+    tall = 4.0 * P['max_fill_height_m'] * len(layers)
+    bottom = add_wall((0.5 * W, -WALL_HALF, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF), wall_material)
+    top = add_wall((0.5 * W, 0.0, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF), wall_material)
+    left = add_wall((-WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
+    right = add_wall((W + WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
+    install_engines()
+    # The wall's steps needed scale with stiffness / stress: a softer packing yields in fewer steps.
+    scale_stiffness(P['compaction_stiffness_factor'])
+    solid_area, layer_log = 0.0, []
 
 
 def top_face():
@@ -208,13 +244,11 @@ def compact(stress, stop_height, max_steps):
     return 'step_cap'
 
 
-solid_area = 0.0
-layer_log = []
 # The wall's largest step is a fraction of the area-weighted mean radius, the grain size that
 # carries its load (the finest radius would make a paper-size specimen take ~9x the steps).
 R_LOAD = sum(float(row['r_m']) ** 3 for row in loose) / sum(float(row['r_m']) ** 2 for row in loose)
 MAX_STEP = P['compaction_step_fraction'] * R_LOAD
-for layer in layers:
+for layer in layers[len(layer_log):]:
     rows = [row for row in loose if int(row['layer']) == layer]
     base = top_face() if layer else 0.0
     fill_height = float(rows[0]['fill_height_m'])
@@ -225,18 +259,15 @@ for layer in layers:
         solid_area += math.pi * float(row['r_m']) ** 2
     target = solid_area / ((1.0 - P['porosity']) * W)
     if layer == layers[0]:
-        # Mass scaling (YADE's densityScaling) for this geometric stage only: every disc gets the
-        # same timestep, compaction_dt_factor times the finest disc's; the test stage uses true masses.
-        O.dt = P['timestep_safety'] * utils.PWaveTimeStep()
-        stepper.targetDt = P['compaction_dt_factor'] * O.dt
-        stepper.densityScaling = True
-        newton.densityScaling = True
-        stepper.timeStepUpdateInterval = 1   # scaled masses must follow every new contact
+        dt = P['timestep_safety'] * utils.PWaveTimeStep()
+        mass_scaling(dt, P['compaction_dt_factor'] * dt)
     advance(1)
     reason = compact(P['compaction_stress_Pa'], target, P['compaction_max_steps'])
     relax(P['relax_steps'])
     layer_log.append({'layer': layer, 'target_height_m': target, 'reached_height_m': top_face(),
                       'stop': reason, 'wall_stress_Pa': top_stress(), 'iter': O.iter})
+    save_checkpoint({'layer_log': layer_log, 'solid_area': solid_area, 'top': top, 'dt': O.dt,
+                     'target_dt': stepper.targetDt, 'materials': [materials[FINE], materials[COARSE]]})
     print('RFCA_PROGRESS ' + json.dumps({'stage': 'compaction', 'layer': len(layer_log),
                                          'layers': len(layers), 'iter': O.iter}))
     sys.stdout.flush()
@@ -265,5 +296,8 @@ with open('packing.json', 'w') as f:
                'layers': layer_log, 'engine_version': version}, f, indent=1)
 with open('echo.json', 'w') as f:
     json.dump(P, f, indent=1, sort_keys=True)
+for name in (CHECKPOINT, CHECKPOINT_STATE):
+    if os.path.exists(name):
+        os.remove(name)   # the packing is written: the checkpoint has served
 print('RFCA_DECK_COMPLETE')
 
