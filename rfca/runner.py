@@ -13,7 +13,7 @@ import signal
 import socket
 import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -24,8 +24,8 @@ from .errors import EngineFailed, InputError, ParseError
 from .materials import Material, ModelOptions
 from .runspec import RunSpec, deck_digest, state_hash
 from .specimen import SpecimenSpec
-from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, publish, read_status,
-                        remove_dead_staging, staging_alive, staging_dir,
+from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, mark_running, publish,
+                        read_status, remove_dead_staging, staging_alive, staging_dir,
                         write_json_atomic, write_text_atomic)
 
 LOG_FILE = "engine.log"
@@ -122,29 +122,27 @@ def write_inputs(workdir: Path, files: dict[str, str]) -> None:
 
 
 def resume_checkpoint(workdir: Path, inputs: dict[str, str], names: list[str],
-                      previous: list[Path]) -> Path | None:
+                      previous: Sequence[Path]) -> None:
     """Copy the checkpoint of the first earlier attempt that ran exactly these inputs into
-    ``workdir``, so the deck resumes after its last finished layer; returns that attempt."""
+    ``workdir``, so the deck resumes after its last finished layer."""
     for old in previous:
-        if all((old / name).is_file() for name in names) and all(
-                (old / name).is_file() and (old / name).read_text() == text
-                for name, text in inputs.items()):
+        if all((old / name).is_file() for name in [*names, *inputs]) and all(
+                (old / name).read_text() == text for name, text in inputs.items()):
             for name in names:
                 shutil.copy2(old / name, workdir / name)
-            return old
-    return None
+            return
 
 
 def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions, engine: Engine,
                    profile: EngineProfile, workdir: Path, timeout_s: float,
-                   progress: Progress | None = None, previous: list[Path] = ()) -> dict:
+                   progress: Progress | None = None, previous: Sequence[Path] = ()) -> dict:
     """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json).
     ``progress`` receives a record per compacted layer; the compaction resumes from the
     checkpoint of an earlier attempt in ``previous`` that had the same inputs."""
     loose = specimen.loose_layers(spec)
     inputs = engine.specimen_inputs(spec, material, options, loose)
     write_inputs(workdir, inputs)
-    resume_checkpoint(workdir, inputs, engine.checkpoint_files(), list(previous))
+    resume_checkpoint(workdir, inputs, engine.checkpoint_files(), previous)
     seconds = execute(engine.argv(profile, "specimen.py"), workdir, timeout_s, progress=progress)
     check_outputs(workdir, engine.expected_specimen_files(),
                   engine.specimen_params(spec, material, options, loose))
@@ -194,8 +192,7 @@ def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = 
     previous = [p for p in (out, *sorted(out.parent.glob(f".{out.name}.partial-*")))
                 if p.is_dir() and not staging_alive(p)]
     staging = staging_dir(out)
-    write_json_atomic(staging / RUNNING_FILE, {"pid": os.getpid(), "host": socket.gethostname(),
-                                               "started": time.time()})
+    mark_running(staging)
     try:
         summary = build_specimen(spec, material or Material(), options or ModelOptions(), engine,
                                  profile, staging, timeout_s, progress, previous)
@@ -260,8 +257,7 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
     staging = staging_dir(out)
     spec_record = dict(run_spec.to_dict(), run_hash=run_spec.run_hash(), rfca_version=__version__)
     write_text_atomic(staging / SPEC_FILE, json.dumps(spec_record, indent=1, sort_keys=True) + "\n")
-    write_json_atomic(staging / RUNNING_FILE, {"pid": os.getpid(), "host": socket.gethostname(),
-                                               "started": time.time()})
+    mark_running(staging)
     started = time.time()
     try:
         if specimen_cache is None:

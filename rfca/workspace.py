@@ -6,6 +6,7 @@ import os
 import shutil
 import socket
 import tempfile
+import time
 from pathlib import Path
 
 STATUS_FILE = "status.json"
@@ -59,6 +60,12 @@ def publish(staging: Path, final: Path) -> None:
         shutil.rmtree(trash)
     else:
         os.replace(staging, final)
+
+
+def mark_running(staging: Path) -> None:
+    """Record which process builds ``staging``, so that others can tell it from a dead attempt."""
+    write_json_atomic(staging / RUNNING_FILE, {"pid": os.getpid(), "host": socket.gethostname(),
+                                               "started": time.time()})
 
 
 def staging_alive(staging: Path) -> bool:

@@ -31,7 +31,7 @@ INSTALL_HINT = "install it with: apt-get install -y yade (or run scripts/setup.s
 # Numerical controls of the decks: not physics, but recorded in every deck and its echo.
 CONTROLS = {
     "timestep_safety": 0.5,
-    "check_interval": 20,          # steps between compaction checks
+    "check_interval": 20,          # steps between settling checks while compacting
     "unbalanced_tol": 0.01,        # unbalanced force ratio taken as static equilibrium
     "relax_steps": 4000,           # cap on settling steps after each layer
     "compaction_step_fraction": 0.01,    # top wall moves at most this * area-weighted mean r per step

@@ -1,4 +1,4 @@
-"""A stand-in engine for error-handling unit tests only: it crashes, hangs, reports NaN or logs progress."""
+"""A stand-in engine for error-handling unit tests only: crash, hang, NaN, or progress records."""
 import sys
 import time
 
