@@ -18,7 +18,8 @@ def _run(args: argparse.Namespace) -> int:
     loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
                           **({"strain_rate_per_s": args.strain_rate} if args.strain_rate else {}))
     run_spec = RunSpec(specimen=spec, loading=loading, timeout_s=args.timeout)
-    result = runner.run(run_spec, Path(args.out))
+    result = runner.run(run_spec, Path(args.out),
+                        specimen_dir=Path(args.specimen) if args.specimen else None)
     keys = ("status", "E_MPa", "E_R2", "peak_MPa", "axial_strain_at_peak", "n_particles",
             "porosity", "n_bonds_initial", "n_bonds_broken", "coordination_number",
             "inertial_number_max", "steps", "wall_time_s")
@@ -132,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--strain-rate", type=float, default=None, help="axial strain rate, 1/s")
     run.add_argument("--timeout", type=float, default=3600.0, help="engine timeout, s")
     run.add_argument("--out", required=True)
+    run.add_argument("--specimen", default=None,
+                     help="a specimen directory from 'rfca specimen' with the same -H, --profile "
+                     "and --seed, used instead of building one (for the hours-long paper packings)")
     run.set_defaults(func=_run)
 
     spc = sub.add_parser("specimen", help="fill and compact a specimen only, and report it")

@@ -121,13 +121,18 @@ def write_inputs(workdir: Path, files: dict[str, str]) -> None:
         (workdir / name).write_text(text)
 
 
+def same_inputs(directory: Path, inputs: dict[str, str]) -> bool:
+    """Whether ``directory`` holds exactly these rendered input files."""
+    return all((directory / name).is_file() and (directory / name).read_text() == text
+               for name, text in inputs.items())
+
+
 def resume_checkpoint(workdir: Path, inputs: dict[str, str], names: list[str],
                       previous: Sequence[Path]) -> None:
     """Copy the checkpoint of the first earlier attempt that ran exactly these inputs into
     ``workdir``, so the deck resumes after its last finished layer."""
     for old in previous:
-        if all((old / name).is_file() for name in [*names, *inputs]) and all(
-                (old / name).read_text() == text for name, text in inputs.items()):
+        if all((old / name).is_file() for name in names) and same_inputs(old, inputs):
             for name in names:
                 shutil.copy2(old / name, workdir / name)
             return
@@ -179,6 +184,20 @@ def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile,
                                        run_spec.options, run_spec.engine, run_spec.timeout_s)
             return final, summary["engine_process_s"]
     return final, 0.0
+
+
+def check_built_specimen(run_spec: RunSpec, engine: Engine, source: Path) -> None:
+    """Refuse a specimen directory that is unfinished or was built from other inputs than
+    ``run_spec`` would render (H, profile, seed, material, model options, engine deck)."""
+    status = read_status(source)
+    if status is None or status.get("status") != "done":
+        raise InputError("specimen", str(source), "a directory holding a finished specimen "
+                         "(written by 'rfca specimen --out DIR')")
+    inputs = engine.specimen_inputs(run_spec.specimen, run_spec.material, run_spec.options,
+                                    specimen.loose_layers(run_spec.specimen))
+    if not same_inputs(source, inputs):
+        raise InputError("specimen", str(source), "a specimen built with this run's H, profile, "
+                         "seed, material and model options by this rfca version")
 
 
 def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = None,
@@ -233,11 +252,13 @@ def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path
 
 
 def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
-        specimen_cache: Path | None = None) -> dict:
+        specimen_cache: Path | None = None, specimen_dir: Path | None = None) -> dict:
     """Run one test into ``out`` (idempotent: a done run with the same spec is returned as is).
 
-    With ``specimen_cache`` the compacted specimen is taken from (or built into) that cache and
-    copied into the run directory, which stays self-describing.
+    With ``specimen_cache`` the compacted specimen is taken from (or built into) that cache; with
+    ``specimen_dir`` it is one built beforehand by ``prepare_specimen`` from the same inputs
+    (checked before anything runs). Either is copied into the run directory, which stays
+    self-describing.
     """
     engine = engine or get_engine(run_spec.engine)
     profile = engine.profile()
@@ -253,6 +274,8 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
                              f"(it holds run {status.get('run_hash')})")
         if status.get("status") == "done":
             return json.loads((out / "result.json").read_text())
+    if specimen_dir is not None:
+        check_built_specimen(run_spec, engine, Path(specimen_dir))
     remove_dead_staging(out)
     staging = staging_dir(out)
     spec_record = dict(run_spec.to_dict(), run_hash=run_spec.run_hash(), rfca_version=__version__)
@@ -260,7 +283,10 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
     mark_running(staging)
     started = time.time()
     try:
-        if specimen_cache is None:
+        if specimen_dir is not None:
+            shutil.copytree(specimen_dir, staging / "specimen")
+            specimen_s = 0.0
+        elif specimen_cache is None:
             specimen_s = build_specimen(run_spec.specimen, run_spec.material, run_spec.options,
                                         engine, profile, staging / "specimen",
                                         run_spec.timeout_s)["engine_process_s"]

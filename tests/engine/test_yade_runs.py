@@ -16,7 +16,7 @@ from rfca import outputs, runner, specimen
 from rfca.runspec import RunSpec
 from rfca.workspace import read_status
 from tests.conftest import requires_yade
-from tests.engine.conftest import SPEC
+from tests.engine.conftest import RUNS, SPEC
 
 pytestmark = [pytest.mark.engine, requires_yade]
 
@@ -114,6 +114,15 @@ def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, 
     whole = json.loads((runs["uct"] / "specimen" / "specimen.json").read_text())
     assert (summary["n_fine"], summary["n_coarse"]) == (whole["n_fine"], whole["n_coarse"])
     assert summary["porosity"] == pytest.approx(whole["porosity"], abs=0.005)
+
+
+def test_a_run_on_a_specimen_built_beforehand_equals_one_that_built_its_own(runs, tmp_path):
+    built = tmp_path / "specimen"
+    runner.prepare_specimen(SPEC, built)
+    out = tmp_path / "uct"
+    runner.run(RUNS["uct"], out, specimen_dir=built)
+    assert (out / "curve.csv").read_bytes() == (runs["uct"] / "curve.csv").read_bytes()
+    assert (built / "packing.csv").exists()   # the source specimen is copied, never moved
 
 
 def test_run_directory_is_self_describing(runs):

@@ -8,7 +8,7 @@ import pytest
 from rfca import runner, specimen
 from rfca.engines.base import EngineProfile
 from rfca.engines.yade import Yade
-from rfca.errors import EngineFailed, EngineNotFound
+from rfca.errors import EngineFailed, EngineNotFound, InputError
 from rfca.runspec import LoadingSpec, RunSpec
 from rfca.workspace import publish, read_status, staging_dir, write_json_atomic
 
@@ -123,3 +123,18 @@ def test_progress_records_reach_the_caller_while_the_engine_runs(tmp_path, monke
 def test_timeout_is_enforced_while_progress_is_followed(tmp_path):
     with pytest.raises(EngineFailed, match="timeout after 1 s"):
         runner.execute([sys.executable, str(FAKE), "hang"], tmp_path, 1.0, progress=print)
+
+
+def test_a_specimen_from_other_inputs_is_refused_before_any_engine_starts(tmp_path):
+    built = tmp_path / "specimen"
+    other = specimen.profile("tiny").specimen(0.5)
+    loose = specimen.loose_layers(other)
+    engine = FakeYade("crash")   # it would fail the run differently if it were started
+    runner.write_inputs(built, engine.specimen_inputs(other, tiny_run().material,
+                                                      tiny_run().options, loose))
+    with pytest.raises(InputError, match="finished specimen"):
+        runner.run(tiny_run(), tmp_path / "unfinished", engine=engine, specimen_dir=built)
+    write_json_atomic(built / "status.json", {"status": "done"})
+    with pytest.raises(InputError, match="built with this run's H, profile, seed"):
+        runner.run(tiny_run(), tmp_path / "run", engine=engine, specimen_dir=built)
+    assert not (tmp_path / "run").exists()
