@@ -67,12 +67,24 @@ def stress_strain(curves: pd.DataFrame, table: pd.DataFrame):
             ax.plot(c["axial_strain"].iloc[i] * 100, c["deviator_MPa"].iloc[i], "o",
                     color=colour_for_h(h), ms=5, mec="k", mew=0.5)
         ax.set_title(f"sigma3 = {s3:g} MPa", fontsize=10)
-        ax.set_xlabel("axial strain (%)")
-        ax.set_ylabel("deviator sigma1 - sigma3 (MPa)")
-        ax.grid(alpha=0.3)
+        _finish(ax, "axial strain (%)", "deviator sigma1 - sigma3 (MPa)")
     _dedupe_legend(axes[0])
     fig.tight_layout()
     return fig
+
+
+def _finish(ax, xlabel: str, ylabel: str, legend: bool = False) -> None:
+    """Labels, a light grid and, if asked, the legend: every plot panel ends this way."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    if legend:
+        ax.legend(fontsize=8)
+
+
+def _level_colour(k: int, n: int):
+    """The colour of the k-th of n sigma3 levels."""
+    return plt.get_cmap("plasma")(k / max(n - 1, 1) * 0.85)
 
 
 def _dedupe_legend(ax, **kwargs) -> None:
@@ -87,21 +99,17 @@ def modulus(table: pd.DataFrame, fit: dict | None):
     fig, ax = plt.subplots(figsize=(6, 4.2))
     tri = table[(table["test"] == "triaxial") & table["E_MPa"].notna()]
     s3_levels = sorted(tri["sigma3_MPa"].unique())
-    cmap = plt.get_cmap("plasma")
     for k, s3 in enumerate(s3_levels):
         sub = tri[tri["sigma3_MPa"] == s3]
-        colour = cmap(k / max(len(s3_levels) - 1, 1) * 0.85)
+        colour = _level_colour(k, len(s3_levels))
         ax.plot(sub["fine_fraction"], sub["E_MPa"], "o", color=colour, label=f"sigma3 = {s3:g} MPa")
         if fit and "params" in fit:
             h = np.linspace(tri["fine_fraction"].min(), tri["fine_fraction"].max(), 100)
             e = relations.FORMS[fit["form"]].func((h, np.full_like(h, s3)), *fit["params"].values())
             ax.plot(h, e, "-", color=colour, lw=1)
-    ax.set_xlabel("fine fraction H (-)")
-    ax.set_ylabel("elastic modulus E (MPa)")
     ax.set_title("E(H, sigma3): points, and Eq. 4 fitted (lines)" if fit and "params" in fit
                  else "E(H, sigma3) (Eq. 4 not fitted)", fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _finish(ax, "fine fraction H (-)", "elastic modulus E (MPa)", legend=True)
     fig.tight_layout()
     return fig
 
@@ -110,16 +118,12 @@ def peak_strength(table: pd.DataFrame):
     """Fig. 9: peak strength (sigma1 at failure) against H at each sigma3."""
     fig, ax = plt.subplots(figsize=(6, 4.2))
     tri = table[table["test"] == "triaxial"]
-    cmap = plt.get_cmap("plasma")
     levels = sorted(tri["sigma3_MPa"].unique())
     for k, s3 in enumerate(levels):
         sub = tri[tri["sigma3_MPa"] == s3].sort_values("fine_fraction")
-        ax.plot(sub["fine_fraction"], sub["peak_MPa"], "o-", color=cmap(k / max(len(levels) - 1, 1) * 0.85),
+        ax.plot(sub["fine_fraction"], sub["peak_MPa"], "o-", color=_level_colour(k, len(levels)),
                 label=f"sigma3 = {s3:g} MPa")
-    ax.set_xlabel("fine fraction H (-)")
-    ax.set_ylabel("peak strength sigma1 (MPa)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _finish(ax, "fine fraction H (-)", "peak strength sigma1 (MPa)", legend=True)
     fig.tight_layout()
     return fig
 
@@ -134,10 +138,7 @@ def mohr_coulomb_plane(table: pd.DataFrame, mc: list[dict]):
         if h in fits:
             s3 = np.linspace(0, sub["sigma3_MPa"].max(), 20)
             ax.plot(s3, fits[h]["sigma_c_MPa"] + fits[h]["K"] * s3, "-", color=colour_for_h(h), lw=1)
-    ax.set_xlabel("sigma3 (MPa)")
-    ax.set_ylabel("sigma1 at peak (MPa)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    _finish(ax, "sigma3 (MPa)", "sigma1 at peak (MPa)", legend=True)
     fig.tight_layout()
     return fig
 
@@ -164,9 +165,7 @@ def strength_relations(mc: list[dict], relations_fit: dict):
                                label=f"breakpoint H = {rel['params'][name]:.2f}")
                     ax.axvspan(lo, hi, color="grey", alpha=0.15, label="95% interval")
                 ax.legend(fontsize=8)
-        ax.set_xlabel("fine fraction H (-)")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
+        _finish(ax, "fine fraction H (-)", label)
     fig.tight_layout()
     return fig
 
@@ -203,13 +202,9 @@ def contact_counts(stats: pd.DataFrame):
     for t, colour in TYPE_COLOURS.items():
         axes[0].plot(stats["fine_fraction"], stats[f"n_type_{t}"], "o-", color=colour, label=f"Type {t}")
     axes[0].plot(stats["fine_fraction"], stats["n_contacts"], "ks--", label="total")
-    axes[0].set_ylabel("contacts carrying a normal force (-)")
-    axes[0].legend(fontsize=8)
+    _finish(axes[0], "fine fraction H (-)", "contacts carrying a normal force (-)", legend=True)
     axes[1].plot(stats["fine_fraction"], stats["coordination_number"], "ko-")
-    axes[1].set_ylabel("coordination number z = 2 Nc / Np (-)")
-    for ax in axes:
-        ax.set_xlabel("fine fraction H (-)")
-        ax.grid(alpha=0.3)
+    _finish(axes[1], "fine fraction H (-)", "coordination number z = 2 Nc / Np (-)")
     fig.tight_layout()
     return fig
 
@@ -251,9 +246,6 @@ def lab_comparison(compare: pd.DataFrame):
         for _, r in compare.iterrows():
             ax.annotate(f"{r[f'{q}_gap_pct']:+.0f}%", (r["fine_fraction"], r[f"{q}_sim"]),
                         textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
-        ax.set_xlabel("fine fraction H (-)")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        _finish(ax, "fine fraction H (-)", label, legend=True)
     fig.tight_layout()
     return fig
