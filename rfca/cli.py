@@ -40,9 +40,12 @@ def _specimen(args: argparse.Namespace) -> int:
                   file=sys.stderr, flush=True)
             return
         elapsed = time.monotonic() - started
-        left = specimen.compaction_eta_s(elapsed, record["layer"], record["layers"], first)
-        print(f"layer {record['layer']}/{record['layers']} compacted, {elapsed / 60:.1f} min "
-              f"elapsed, about {left / 60:.1f} min left", file=sys.stderr, flush=True)
+        done, layers = record["layer"], record["layers"]
+        left = specimen.compaction_eta_s(elapsed, done, layers, first)
+        then = ("; seating the packing next (not in the estimates)" if done == layers
+                else f", about {left / 60:.1f} min left to the last layer")
+        print(f"layer {done}/{layers} compacted, {elapsed / 60:.1f} min elapsed{then}",
+              file=sys.stderr, flush=True)
 
     summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout, progress=show)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
