@@ -47,7 +47,8 @@ def _specimen(args: argparse.Namespace) -> int:
         print(f"layer {done}/{layers} compacted, {elapsed / 60:.1f} min elapsed{then}",
               file=sys.stderr, flush=True)
 
-    summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout, progress=show)
+    summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout, progress=show,
+                                      threads=args.threads)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
     return 0
 
@@ -146,6 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     spc.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES))
     spc.add_argument("--seed", type=int, default=1)
     spc.add_argument("--timeout", type=float, default=7200.0)
+    spc.add_argument("--threads", type=int, default=1,
+                     help="engine threads for one large build (faster on paper-size specimens; "
+                     "with more than 1 the packing is not bit-reproducible)")
     spc.add_argument("--out", required=True)
     spc.set_defaults(func=_specimen)
 

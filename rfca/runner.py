@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from . import __version__, outputs, specimen
+from . import __version__, outputs, specimen, validate
 from .engines import get_engine
 from .engines.base import COMPLETION_MARKER, PROGRESS_MARKER, Engine, EngineProfile
 from .errors import EngineFailed, InputError, ParseError
@@ -128,34 +128,39 @@ def same_inputs(directory: Path, inputs: dict[str, str]) -> bool:
 
 
 def resume_checkpoint(workdir: Path, inputs: dict[str, str], names: list[str],
-                      previous: Sequence[Path]) -> None:
+                      previous: Sequence[Path]) -> Path | None:
     """Copy the checkpoint of the first earlier attempt that ran exactly these inputs into
-    ``workdir``, so the deck resumes after its last finished layer."""
+    ``workdir``, so the deck resumes after its last finished layer; returns that attempt."""
     for old in previous:
         if all((old / name).is_file() for name in names) and same_inputs(old, inputs):
             for name in names:
                 shutil.copy2(old / name, workdir / name)
-            return
+            return old
+    return None
 
 
 def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions, engine: Engine,
                    profile: EngineProfile, workdir: Path, timeout_s: float,
-                   progress: Progress | None = None, previous: Sequence[Path] = ()) -> dict:
+                   progress: Progress | None = None, previous: Sequence[Path] = (),
+                   threads: int = 1) -> dict:
     """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json).
     ``progress`` receives a record per compacted layer; the compaction resumes from the
-    checkpoint of an earlier attempt in ``previous`` that had the same inputs."""
+    checkpoint of an earlier attempt in ``previous`` that had the same inputs. More than one
+    engine thread is faster on large specimens but not bit-reproducible (recorded)."""
     loose = specimen.loose_layers(spec)
     inputs = engine.specimen_inputs(spec, material, options, loose)
     write_inputs(workdir, inputs)
-    resume_checkpoint(workdir, inputs, engine.checkpoint_files(), previous)
-    seconds = execute(engine.argv(profile, "specimen.py"), workdir, timeout_s, progress=progress)
+    resumed = resume_checkpoint(workdir, inputs, engine.checkpoint_files(), previous)
+    seconds = execute(engine.argv(profile, "specimen.py", threads), workdir, timeout_s,
+                      progress=progress)
     check_outputs(workdir, engine.expected_specimen_files(),
                   engine.specimen_params(spec, material, options, loose))
     packing, info = engine.read_packing(workdir)
     summary = specimen.summarize(packing, spec, info["height_m"] * 1e3)
     summary.update(compaction_steps=info["steps"], compaction_layers=info["layers"],
                    final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6, engine_process_s=seconds,
-                   engine=profile.name, engine_version=profile.version)
+                   engine=profile.name, engine_version=profile.version, engine_threads=threads,
+                   resumed_from=str(resumed) if resumed else None)
     write_json_atomic(workdir / "specimen.json", summary)
     return summary
 
@@ -202,8 +207,10 @@ def check_built_specimen(run_spec: RunSpec, engine: Engine, source: Path) -> Non
 
 def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = None,
                      options: ModelOptions | None = None, engine_name: str = "yade",
-                     timeout_s: float = 7200.0, progress: Progress | None = None) -> dict:
+                     timeout_s: float = 7200.0, progress: Progress | None = None,
+                     threads: int = 1) -> dict:
     """Build a specimen alone into ``out`` (used to check the paper-size packings)."""
+    validate.number("threads", threads, 1, os.cpu_count() or 1, integer=True)
     engine = get_engine(engine_name)
     profile = engine.profile()
     out = Path(out)
@@ -214,7 +221,7 @@ def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = 
     mark_running(staging)
     try:
         summary = build_specimen(spec, material or Material(), options or ModelOptions(), engine,
-                                 profile, staging, timeout_s, progress, previous)
+                                 profile, staging, timeout_s, progress, previous, threads)
         write_json_atomic(staging / STATUS_FILE, {"status": "done"})
         return summary
     except (EngineFailed, ParseError) as exc:

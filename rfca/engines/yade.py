@@ -59,9 +59,10 @@ class Yade:
     def profile(self) -> EngineProfile:
         return _profile()
 
-    def argv(self, profile: EngineProfile, deck: str) -> list[str]:
+    def argv(self, profile: EngineProfile, deck: str, threads: int = 1) -> list[str]:
         # A private network namespace: YADE's Python prompt and XMLRPC servers are unreachable.
-        return ["unshare", "-rn", profile.executable, "-n", "-x", deck]
+        # OpenMP threads (-j) sum contact forces in a varying order: only -j1 is bit-reproducible.
+        return ["unshare", "-rn", profile.executable, "-j", str(threads), "-n", "-x", deck]
 
     # ---- specimen stage -------------------------------------------------------------------
     def specimen_params(self, spec: SpecimenSpec, material: Material,

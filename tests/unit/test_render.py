@@ -4,7 +4,7 @@ from dataclasses import replace
 import jinja2
 import pytest
 
-from rfca.engines.base import make_environment, python_literal
+from rfca.engines.base import EngineProfile, make_environment, python_literal
 from rfca.engines.yade import Yade
 from rfca.errors import InputError
 from rfca.runspec import LoadingSpec
@@ -83,3 +83,11 @@ def test_every_spec_value_reaches_the_deck():
     assert params["sigma3_Pa"] == pytest.approx(4e5)
     assert params["bond_tensile_Pa"] == pytest.approx(0.3e6)
     assert params["friction_rad"] == pytest.approx(0.5235987755982988)
+
+
+def test_the_engine_runs_single_threaded_in_a_private_network_unless_asked():
+    profile = EngineProfile("yade", "/usr/bin/yade", "2023.02a")
+    default = Yade().argv(profile, "uct.py")
+    assert default[:2] == ["unshare", "-rn"]   # no reachable socket
+    assert default[default.index("-j") + 1] == "1"   # bit-reproducible
+    assert Yade().argv(profile, "specimen.py", threads=2)[default.index("-j") + 1] == "2"

@@ -24,7 +24,7 @@ class FakeYade(Yade):
     def profile(self) -> EngineProfile:
         return EngineProfile("yade", sys.executable, "2023.02a")
 
-    def argv(self, profile, deck):
+    def argv(self, profile, deck, threads=1):
         return [sys.executable, str(FAKE), self.mode, deck]
 
 
@@ -138,3 +138,11 @@ def test_a_specimen_from_other_inputs_is_refused_before_any_engine_starts(tmp_pa
     with pytest.raises(InputError, match="built with this run's H, profile, seed"):
         runner.run(tiny_run(), tmp_path / "run", engine=engine, specimen_dir=built)
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("threads", [0, 1.5, 10_000])
+def test_engine_threads_out_of_range_are_refused_before_any_engine_starts(tmp_path, threads):
+    with pytest.raises(InputError, match="threads"):
+        runner.prepare_specimen(specimen.profile("tiny").specimen(0.3), tmp_path / "s",
+                                threads=threads)
+    assert not (tmp_path / "s").exists()
