@@ -50,6 +50,8 @@ def _specimen(args: argparse.Namespace) -> int:
     summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout, progress=show,
                                       threads=args.threads)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
+    from . import report
+    print(f"drew {report.specimen_figure(Path(args.out), args.H)}")
     return 0
 
 

@@ -14,6 +14,7 @@ import pandas as pd
 
 from .. import __version__
 from ..analysis import contacts as contact_stats, cracks as crack_stats
+from ..engines import get_engine
 from ..engines.base import TEMPLATES
 from ..materials import Material
 from . import figures
@@ -80,6 +81,17 @@ def _table_block(df: pd.DataFrame, name: str, out: Path, caption: str, digits: i
     html = df.to_html(index=False, float_format=lambda x: f"{x:.{digits}g}", na_rep="-",
                       classes="data", border=0)
     return {"name": name, "caption": caption, "html": html}
+
+
+def specimen_figure(specimen_dir: Path, fine_fraction: float, engine_name: str = "yade") -> Path:
+    """Draw a built specimen (packing and layer porosity) into ``specimen_dir/specimen.png``."""
+    packing, _ = get_engine(engine_name).read_packing(specimen_dir)
+    summary = json.loads((specimen_dir / "specimen.json").read_text())
+    fig = figures.specimen_check(fine_fraction, packing, summary)
+    path = specimen_dir / "specimen.png"
+    fig.savefig(path, dpi=150)
+    figures.plt.close(fig)
+    return path
 
 
 def build(campaign_dir: Path, lab_csv: Path | None = None) -> Path:

@@ -33,24 +33,56 @@ def _grid(n: int, size: float = 3.2, aspect: float = 1.0):
     return fig, list(axes.flat[:n])
 
 
+def _draw_packing(ax, h: float, df: pd.DataFrame) -> None:
+    """Fine and coarse discs in two colours, titled with the counts."""
+    patches = [Circle((x, y), r) for x, y, r in zip(df.x_mm, df.y_mm, df.r_mm)]
+    colours = [CLASS_COLOURS[int(c)] for c in df["class"]]
+    ax.add_collection(PatchCollection(patches, facecolors=colours, edgecolors="none"))
+    ax.set_xlim((df.x_mm - df.r_mm).min(), (df.x_mm + df.r_mm).max())
+    ax.set_ylim((df.y_mm - df.r_mm).min(), (df.y_mm + df.r_mm).max())
+    ax.set_aspect("equal")
+    ax.set_title(f"H = {h:g}: {int((df['class'] == 0).sum())} fine, "
+                 f"{int((df['class'] == 1).sum())} coarse", fontsize=9, color=colour_for_h(h))
+    ax.set_xlabel("x (mm)")
+
+
+def _class_legend(fig) -> None:
+    fig.legend(handles=[Circle((0, 0), 1, color=CLASS_COLOURS[0], label="fine"),
+                        Circle((0, 0), 1, color=CLASS_COLOURS[1], label="coarse")],
+               loc="lower center", ncol=2)
+
+
 def specimens(packings: dict[float, pd.DataFrame]):
     """Fig. 4: one specimen per H, fine and coarse discs in two colours."""
     fig, axes = _grid(len(packings), size=2.6, aspect=2.0)
     for ax, (h, df) in zip(axes, sorted(packings.items())):
-        patches = [Circle((x, y), r) for x, y, r in zip(df.x_mm, df.y_mm, df.r_mm)]
-        colours = [CLASS_COLOURS[int(c)] for c in df["class"]]
-        ax.add_collection(PatchCollection(patches, facecolors=colours, edgecolors="none"))
-        ax.set_xlim((df.x_mm - df.r_mm).min(), (df.x_mm + df.r_mm).max())
-        ax.set_ylim((df.y_mm - df.r_mm).min(), (df.y_mm + df.r_mm).max())
-        ax.set_aspect("equal")
-        ax.set_title(f"H = {h:g}: {int((df['class'] == 0).sum())} fine, "
-                     f"{int((df['class'] == 1).sum())} coarse", fontsize=9, color=colour_for_h(h))
-        ax.set_xlabel("x (mm)")
+        _draw_packing(ax, h, df)
     axes[0].set_ylabel("y (mm)")
-    fig.legend(handles=[Circle((0, 0), 1, color=CLASS_COLOURS[0], label="fine"),
-                        Circle((0, 0), 1, color=CLASS_COLOURS[1], label="coarse")],
-               loc="lower center", ncol=2)
+    _class_legend(fig)
     fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return fig
+
+
+def specimen_check(h: float, packing: pd.DataFrame, summary: dict):
+    """One built specimen: the packing, and the porosity of each layer band against the target."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(7, 6.5), width_ratios=(1, 1.1))
+    _draw_packing(left, h, packing)
+    left.set_ylabel("y (mm)")
+    bands = summary["layer_porosity"]
+    edges = np.linspace(0.0, summary["height_mm"], len(bands) + 1)
+    right.barh(0.5 * (edges[:-1] + edges[1:]), bands, height=0.9 * np.diff(edges), color="#9ecae1",
+               label="layer band")
+    right.axvline(summary["porosity_target"], color="k", ls="--", lw=1,
+                  label=f"target {summary['porosity_target']:.3f}")
+    right.axvline(summary["porosity"], color="#d62728", lw=1.2,
+                  label=f"specimen {summary['porosity']:.3f}")
+    right.set_ylim(0.0, summary["height_mm"])
+    right.set_xlim(0.0, 1.3 * max(max(bands), summary["porosity_target"]))
+    right.set_title(f"overlaps of the smaller radius:\nmean {summary['overlap_mean_rel']:.2%}, "
+                    f"max {summary['overlap_max_rel']:.2%}", fontsize=9)
+    _finish(right, "2D porosity (-)", "height (mm)", legend=True)
+    _class_legend(fig)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rfca import outputs, runner, specimen
+from rfca import outputs, report, runner, specimen
 from rfca.runspec import RunSpec
 from rfca.workspace import read_status
 from tests.conftest import requires_yade
@@ -115,6 +115,7 @@ def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, 
     assert summary["resumed_from"] and whole["resumed_from"] is None   # provenance is recorded
     assert (summary["n_fine"], summary["n_coarse"]) == (whole["n_fine"], whole["n_coarse"])
     assert summary["porosity"] == pytest.approx(whole["porosity"], abs=0.005)
+    assert report.specimen_figure(out, SPEC.fine_fraction).read_bytes()[:4] == b"\x89PNG"
 
 
 def test_a_run_on_a_specimen_built_beforehand_equals_one_that_built_its_own(runs, tmp_path):
