@@ -16,12 +16,14 @@ from .. import __version__
 from ..analysis import contacts as contact_stats, cracks as crack_stats
 from ..engines import get_engine
 from ..engines.base import TEMPLATES
+from ..errors import ParseError
 from ..materials import Material
 from . import figures
 
 QUASI_STATIC_LIMIT = 1e-3   # inertial number above which a run is flagged as not quasi-static
 SNAPSHOT_LEVEL = "s0.5MPa"  # the paper's Fig. 12 stress level
 EARLY_PEAK_STRAIN = 1e-4    # a peak before this axial strain is load noise, not failure
+RUN_FILES = ("particles.csv", "contacts_peak.csv", "summary.json", "cracks.csv")   # read per H
 
 
 def representative_runs(table: pd.DataFrame) -> dict[float, str]:
@@ -125,6 +127,11 @@ def build(campaign_dir: Path, lab_csv: Path | None = None) -> Path:
     packings, networks, maps, stats = {}, {}, {}, []
     for h, run_dir in reps.items():
         d = campaign_dir / run_dir
+        missing = [name for name in RUN_FILES if not (d / name).is_file()]
+        if missing:
+            raise ParseError(f"{d}: {', '.join(missing)} missing; the report draws specimens, "
+                             "contacts and cracks from the campaign's run directories (rerun "
+                             "'rfca campaign' on this directory to restore them)")
         particles = pd.read_csv(d / "particles.csv")
         packings[h] = pd.DataFrame({"x_mm": particles.x_m * 1e3, "y_mm": particles.y_m * 1e3,
                                     "r_mm": particles.r_m * 1e3, "class": particles["class"],

@@ -1,5 +1,7 @@
 import json
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -7,7 +9,7 @@ import pytest
 
 from rfca import cli
 from rfca.analysis import contacts, cracks, mohr_coulomb, relations, study
-from rfca.errors import InputError, UntrustedFit
+from rfca.errors import InputError, ParseError, UntrustedFit
 from tests.conftest import reference_csv
 
 SIGMA3 = np.array([0.0, 0.2, 0.4, 0.6, 0.8])
@@ -190,3 +192,12 @@ def test_a_fit_whose_uncertainties_cannot_be_estimated_withholds_numbers():
         "error": "untrusted fit: parameter uncertainties cannot be estimated",
         "R2": pytest.approx(1.0)}
     assert any("uncertainties cannot be estimated" in w for w in fits["warnings"])
+
+
+def test_a_report_without_its_run_directories_names_what_is_missing(tmp_path):
+    from rfca import report
+    example = Path(__file__).resolve().parents[2] / "docs" / "example-quick"
+    for name in ("results.csv", "fits.json", "campaign.toml"):
+        shutil.copy(example / name, tmp_path / name)
+    with pytest.raises(ParseError, match="particles.csv.*missing.*rerun 'rfca campaign'"):
+        report.build(tmp_path)
