@@ -13,23 +13,8 @@ from .errors import RfcaError
 from .runspec import TESTS, LoadingSpec, RunSpec
 
 
-def _run(args: argparse.Namespace) -> int:
-    spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
-    loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
-                          **({"strain_rate_per_s": args.strain_rate} if args.strain_rate else {}))
-    run_spec = RunSpec(specimen=spec, loading=loading, timeout_s=args.timeout)
-    result = runner.run(run_spec, Path(args.out),
-                        specimen_dir=Path(args.specimen) if args.specimen else None)
-    keys = ("status", "E_MPa", "E_R2", "peak_MPa", "axial_strain_at_peak", "n_particles",
-            "porosity", "n_bonds_initial", "n_bonds_broken", "coordination_number",
-            "inertial_number_max", "steps", "wall_time_s")
-    print(json.dumps({k: result.get(k) for k in keys}, indent=1))
-    print(f"run directory: {args.out}")
-    return 0
-
-
-def _specimen(args: argparse.Namespace) -> int:
-    spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
+def _layer_progress():
+    """A progress callback that prints each compacted layer with the time elapsed and left."""
     started, first = time.monotonic(), 0
 
     def show(record: dict) -> None:
@@ -47,8 +32,28 @@ def _specimen(args: argparse.Namespace) -> int:
         print(f"layer {done}/{layers} compacted, {elapsed / 60:.1f} min elapsed{then}",
               file=sys.stderr, flush=True)
 
-    summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout, progress=show,
-                                      threads=args.threads)
+    return show
+
+
+def _run(args: argparse.Namespace) -> int:
+    spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
+    loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
+                          **({"strain_rate_per_s": args.strain_rate} if args.strain_rate else {}))
+    run_spec = RunSpec(specimen=spec, loading=loading, timeout_s=args.timeout)
+    result = runner.run(run_spec, Path(args.out), progress=_layer_progress(),
+                        specimen_dir=Path(args.specimen) if args.specimen else None)
+    keys = ("status", "E_MPa", "E_R2", "peak_MPa", "axial_strain_at_peak", "n_particles",
+            "porosity", "n_bonds_initial", "n_bonds_broken", "coordination_number",
+            "inertial_number_max", "steps", "wall_time_s")
+    print(json.dumps({k: result.get(k) for k in keys}, indent=1))
+    print(f"run directory: {args.out}")
+    return 0
+
+
+def _specimen(args: argparse.Namespace) -> int:
+    spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
+    summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout,
+                                      progress=_layer_progress(), threads=args.threads)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
     from . import report
     print(f"drew {report.specimen_figure(Path(args.out), args.H)}")

@@ -25,7 +25,7 @@ from .materials import Material, ModelOptions
 from .runspec import RunSpec, deck_digest, state_hash
 from .specimen import SpecimenSpec
 from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, mark_running, publish,
-                        read_status, remove_dead_staging, staging_alive, staging_dir,
+                        read_status, remove_dead_staging, staging_dir, stopped_attempts,
                         write_json_atomic, write_text_atomic)
 
 LOG_FILE = "engine.log"
@@ -214,9 +214,7 @@ def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = 
     engine = get_engine(engine_name)
     profile = engine.profile()
     out = Path(out)
-    # earlier attempts that stopped (failed, timed out or killed) keep their layer checkpoints
-    previous = [p for p in (out, *sorted(out.parent.glob(f".{out.name}.partial-*")))
-                if p.is_dir() and not staging_alive(p)]
+    previous = stopped_attempts(out)   # they keep their layer checkpoints
     staging = staging_dir(out)
     mark_running(staging)
     try:
@@ -259,13 +257,15 @@ def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path
 
 
 def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
-        specimen_cache: Path | None = None, specimen_dir: Path | None = None) -> dict:
+        specimen_cache: Path | None = None, specimen_dir: Path | None = None,
+        progress: Progress | None = None) -> dict:
     """Run one test into ``out`` (idempotent: a done run with the same spec is returned as is).
 
     With ``specimen_cache`` the compacted specimen is taken from (or built into) that cache; with
     ``specimen_dir`` it is one built beforehand by ``prepare_specimen`` from the same inputs
     (checked before anything runs). Either is copied into the run directory, which stays
-    self-describing.
+    self-describing. Otherwise the run builds its own, resuming the compaction of an earlier
+    attempt at ``out`` that stopped; ``progress`` receives its records per layer.
     """
     engine = engine or get_engine(run_spec.engine)
     profile = engine.profile()
@@ -283,7 +283,7 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
             return json.loads((out / "result.json").read_text())
     if specimen_dir is not None:
         check_built_specimen(run_spec, engine, Path(specimen_dir))
-    remove_dead_staging(out)
+    previous = [p / "specimen" for p in stopped_attempts(out)]
     staging = staging_dir(out)
     spec_record = dict(run_spec.to_dict(), run_hash=run_spec.run_hash(), rfca_version=__version__)
     write_text_atomic(staging / SPEC_FILE, json.dumps(spec_record, indent=1, sort_keys=True) + "\n")
@@ -295,8 +295,8 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
             specimen_s = 0.0
         elif specimen_cache is None:
             specimen_s = build_specimen(run_spec.specimen, run_spec.material, run_spec.options,
-                                        engine, profile, staging / "specimen",
-                                        run_spec.timeout_s)["engine_process_s"]
+                                        engine, profile, staging / "specimen", run_spec.timeout_s,
+                                        progress, previous)["engine_process_s"]
         else:
             cached, specimen_s = cached_specimen(run_spec, engine, profile, Path(specimen_cache))
             shutil.copytree(cached, staging / "specimen")
@@ -324,3 +324,5 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
         (staging / RUNNING_FILE).unlink(missing_ok=True)
         publish(staging, out)
         raise
+    finally:
+        remove_dead_staging(out)   # the new attempt holds the newest checkpoint, if any

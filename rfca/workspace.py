@@ -85,6 +85,13 @@ def staging_alive(staging: Path) -> bool:
         return True
 
 
+def stopped_attempts(final: Path) -> list[Path]:
+    """``final`` and the staging directories beside it that no live process works in: attempts
+    that failed, timed out or were killed (they may hold checkpoints to resume from)."""
+    return [p for p in (final, *sorted(final.parent.glob(f".{final.name}.partial-*")))
+            if p.is_dir() and not staging_alive(p)]
+
+
 def remove_dead_staging(final: Path) -> None:
     """Remove what killed attempts at ``final`` left behind (their process is gone)."""
     for staging in final.parent.glob(f".{final.name}.partial-*"):

@@ -118,6 +118,27 @@ def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, 
     assert report.specimen_figure(out, SPEC.fine_fraction).read_bytes()[:4] == b"\x89PNG"
 
 
+def test_an_interrupted_run_resumes_its_specimen_and_finishes(runs, tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    out = tmp_path / "uct"
+
+    def interrupt(record):
+        raise Interrupted
+
+    with pytest.raises(Interrupted):
+        runner.run(RUNS["uct"], out, progress=interrupt)
+    assert read_status(out)["reason"] == "interrupted"
+    assert (out / "specimen" / "checkpoint.json").exists()   # the compacted layers are kept
+    records = []
+    result = runner.run(RUNS["uct"], out, progress=records.append)
+    assert records[0]["stage"] == "resumed" and read_status(out)["status"] == "done"
+    assert not list(tmp_path.glob(".uct.partial-*"))   # the stopped attempt is cleared away
+    whole = json.loads((runs["uct"] / "result.json").read_text())
+    # the same specimen up to round-off (its 201-disc strength is not that stable: see README)
+    assert result["n_particles"] == whole["n_particles"]
+    assert result["porosity"] == pytest.approx(whole["porosity"], abs=0.005)
+
+
 def test_a_run_on_a_specimen_built_beforehand_equals_one_that_built_its_own(runs, tmp_path):
     built = tmp_path / "specimen"
     runner.prepare_specimen(SPEC, built)
