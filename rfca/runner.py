@@ -129,14 +129,16 @@ def same_inputs(directory: Path, inputs: dict[str, str]) -> bool:
 
 def resume_checkpoint(workdir: Path, inputs: dict[str, str], names: list[str],
                       previous: Sequence[Path]) -> Path | None:
-    """Copy the checkpoint of the first earlier attempt that ran exactly these inputs into
-    ``workdir``, so the deck resumes after its last finished layer; returns that attempt."""
-    for old in previous:
-        if all((old / name).is_file() for name in names) and same_inputs(old, inputs):
-            for name in names:
-                shutil.copy2(old / name, workdir / name)
-            return old
-    return None
+    """Copy the newest checkpoint of the earlier attempts that ran exactly these inputs into
+    ``workdir``, so the deck resumes after its last saved layer; returns that attempt."""
+    usable = [old for old in previous
+              if all((old / name).is_file() for name in names) and same_inputs(old, inputs)]
+    if not usable:
+        return None
+    newest = max(usable, key=lambda old: max((old / name).stat().st_mtime for name in names))
+    for name in names:
+        shutil.copy2(newest / name, workdir / name)
+    return newest
 
 
 def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions, engine: Engine,

@@ -146,3 +146,21 @@ def test_engine_threads_out_of_range_are_refused_before_any_engine_starts(tmp_pa
         runner.prepare_specimen(specimen.profile("tiny").specimen(0.3), tmp_path / "s",
                                 threads=threads)
     assert not (tmp_path / "s").exists()
+
+
+def test_the_newest_checkpoint_of_the_stopped_attempts_is_resumed(tmp_path):
+    inputs = {"specimen.py": "deck", "loose.csv": "discs"}
+    names = ["checkpoint.json", "checkpoint.yade.gz"]
+    attempts = []
+    for name, layer in [("a-older", 3), ("b-newer", 5), ("c-other-deck", 7)]:
+        d = tmp_path / name
+        runner.write_inputs(d, inputs if layer != 7 else {**inputs, "specimen.py": "changed"})
+        for n in names:
+            (d / n).write_text(f"layer {layer}")
+            os.utime(d / n, (1000 + 10 * layer, 1000 + 10 * layer))
+        attempts.append(d)
+    work = tmp_path / "new"
+    work.mkdir()
+    assert runner.resume_checkpoint(work, inputs, names, attempts) == attempts[1]
+    assert (work / "checkpoint.json").read_text() == "layer 5"   # not 3, not another deck's 7
+    assert runner.resume_checkpoint(work, {"specimen.py": "x"}, names, attempts) is None
