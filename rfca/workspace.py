@@ -94,6 +94,6 @@ def stopped_attempts(final: Path) -> list[Path]:
 
 def remove_dead_staging(final: Path) -> None:
     """Remove what killed attempts at ``final`` left behind (their process is gone)."""
-    for staging in final.parent.glob(f".{final.name}.partial-*"):
-        if not staging_alive(staging):
+    for staging in stopped_attempts(final):
+        if staging != final:
             shutil.rmtree(staging, ignore_errors=True)

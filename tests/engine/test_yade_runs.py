@@ -92,13 +92,14 @@ class Interrupted(Exception):
     """Stands for a killed session while a specimen compacts."""
 
 
+def interrupt(record):
+    raise Interrupted
+
+
 def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, tmp_path,
                                                                          monkeypatch):
     monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
     out = tmp_path / "specimen"
-
-    def interrupt(record):
-        raise Interrupted
 
     with pytest.raises(Interrupted):
         runner.prepare_specimen(SPEC, out, progress=interrupt)
@@ -121,9 +122,6 @@ def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, 
 def test_an_interrupted_run_resumes_its_specimen_and_finishes(runs, tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
     out = tmp_path / "uct"
-
-    def interrupt(record):
-        raise Interrupted
 
     with pytest.raises(Interrupted):
         runner.run(RUNS["uct"], out, progress=interrupt)
