@@ -152,9 +152,17 @@ def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions
     loose = specimen.loose_layers(spec)
     inputs = engine.specimen_inputs(spec, material, options, loose)
     write_inputs(workdir, inputs)
-    resumed = resume_checkpoint(workdir, inputs, engine.checkpoint_files(), previous)
+    resume_checkpoint(workdir, inputs, engine.checkpoint_files(), previous)
+    resumed_after: list[int] = []   # the layer the deck says it resumed after, if it did
+
+    def watch(record: dict) -> None:
+        if record.get("stage") == "resumed":
+            resumed_after.append(record["layer"])
+        if progress is not None:
+            progress(record)
+
     seconds = execute(engine.argv(profile, "specimen.py", threads), workdir, timeout_s,
-                      progress=progress)
+                      progress=watch)
     check_outputs(workdir, engine.expected_specimen_files(),
                   engine.specimen_params(spec, material, options, loose))
     packing, info = engine.read_packing(workdir)
@@ -162,7 +170,7 @@ def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions
     summary.update(compaction_steps=info["steps"], compaction_layers=info["layers"],
                    final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6, engine_process_s=seconds,
                    engine=profile.name, engine_version=profile.version, engine_threads=threads,
-                   resumed_from=str(resumed) if resumed else None)
+                   resumed_after_layer=resumed_after[0] if resumed_after else None)
     write_json_atomic(workdir / "specimen.json", summary)
     return summary
 
@@ -283,6 +291,9 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
                              f"(it holds run {status.get('run_hash')})")
         if status.get("status") == "done":
             return json.loads((out / "result.json").read_text())
+    if specimen_dir is not None and specimen_cache is not None:
+        raise InputError("specimen", str(specimen_dir), "either a specimen built beforehand or a "
+                         f"specimen cache ({specimen_cache}), not both")
     if specimen_dir is not None:
         check_built_specimen(run_spec, engine, Path(specimen_dir))
     previous = [p / "specimen" for p in stopped_attempts(out)]

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from ..errors import InputError, UntrustedFit
 from . import mohr_coulomb, relations
@@ -94,6 +95,32 @@ def fit_results(df: pd.DataFrame) -> dict:
             warnings.append(f"{quantity} ({form.name}): {exc}")
             fits["relations"][quantity] = {"form": form.name, "error": str(exc)}
     return fits
+
+
+def replicate_scatter(df: pd.DataFrame, quantities: tuple[str, ...] = ("peak_MPa", "E_MPa"),
+                      ) -> pd.DataFrame:
+    """Seed-to-seed scatter of each test condition run on two or more replicate specimens:
+    per quantity the mean, sample standard deviation, coefficient of variation and the half-width
+    of the mean's 95% confidence interval (Student t). Conditions with one seed are left out."""
+    done = df[df["status"] == "done"] if "status" in df.columns else df
+    keys = [k for k in ("test", "fine_fraction", "sigma3_MPa") if k in done.columns]
+    rows = []
+    for key, group in done.groupby(keys):
+        n = group["seed"].nunique() if "seed" in group.columns else len(group)
+        if n < 2:
+            continue
+        row = dict(zip(keys, key), n_seeds=n)
+        for q in (q for q in quantities if q in group.columns):
+            values = group[q].dropna().to_numpy(float)
+            mean, sd, half = math.nan, math.nan, math.nan
+            if len(values) >= 2:   # a quantity some runs lack (E of a tension test) stays NaN
+                mean, sd = values.mean(), values.std(ddof=1)
+                half = stats.t.ppf(0.975, len(values) - 1) * sd / math.sqrt(len(values))
+            row.update({f"{q}_mean": mean, f"{q}_sd": sd,
+                        f"{q}_cv_pct": 100.0 * sd / abs(mean) if mean else math.nan,
+                        f"{q}_ci95": half})
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def summary_text(fits: dict) -> str:

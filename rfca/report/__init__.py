@@ -13,7 +13,7 @@ import jinja2
 import pandas as pd
 
 from .. import __version__
-from ..analysis import contacts as contact_stats, cracks as crack_stats
+from ..analysis import contacts as contact_stats, cracks as crack_stats, study
 from ..engines import get_engine
 from ..engines.base import TEMPLATES
 from ..errors import ParseError
@@ -36,17 +36,21 @@ def representative_runs(table: pd.DataFrame) -> dict[float, str]:
 
 
 def lab_comparison(table: pd.DataFrame, lab: pd.DataFrame) -> pd.DataFrame:
-    """Simulated UCT (or unconfined triaxial) peak and E against laboratory UCS and E, per H."""
+    """Simulated UCT (or unconfined triaxial) peak and E against laboratory UCS and E, per H:
+    the mean over the runs (replicate seeds), their standard deviation and the relative gap."""
     sim = table[(table["status"] == "done") & (table["sigma3_MPa"] == 0) & (table["test"] != "tension")]
-    sim = sim.groupby("fine_fraction")[["peak_MPa", "E_MPa"]].mean()
+    grouped = sim.groupby("fine_fraction")
+    mean, sd = grouped[["peak_MPa", "E_MPa"]].mean(), grouped[["peak_MPa", "E_MPa"]].std()
     rows = []
     for _, r in lab.iterrows():
         h = float(r["H"])
-        if h in sim.index:
-            row = {"fine_fraction": h, "peak_MPa_lab": r["ucs_MPa"], "E_MPa_lab": r["E_MPa"],
-                   "peak_MPa_sim": sim.loc[h, "peak_MPa"], "E_MPa_sim": sim.loc[h, "E_MPa"]}
+        if h in mean.index:
+            row = {"fine_fraction": h, "n_sim": int(grouped.size()[h]),
+                   "peak_MPa_lab": r["ucs_MPa"], "E_MPa_lab": r["E_MPa"]}
             for q in ("peak_MPa", "E_MPa"):
-                row[f"{q}_gap_pct"] = 100.0 * (row[f"{q}_sim"] / row[f"{q}_lab"] - 1.0)
+                # the seed-to-seed sd (NaN for one seed) tells a gap from specimen scatter
+                row.update({f"{q}_sim": mean.loc[h, q], f"{q}_sim_sd": sd.loc[h, q],
+                            f"{q}_gap_pct": 100.0 * (mean.loc[h, q] / row[f"{q}_lab"] - 1.0)})
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -201,7 +205,15 @@ def build(campaign_dir: Path, lab_csv: Path | None = None) -> Path:
                                          "Simulation against laboratory by H (like Fig. 5), with "
                                          "the relative gap of each point"))
             tables.insert(0, _table_block(compare, "lab_comparison", out,
-                                          "Simulation against laboratory, relative gaps in %"))
+                                          "Simulation against laboratory, relative gaps in %; "
+                                          "simulation values are means over n_sim runs, with "
+                                          "their seed-to-seed standard deviation"))
+    scatter = study.replicate_scatter(table)
+    if not scatter.empty:
+        tables.append(_table_block(scatter, "replicate_scatter", out,
+                                   "Seed-to-seed scatter of each test condition run on replicate "
+                                   "specimens: mean, standard deviation, coefficient of variation "
+                                   "(%) and the half-width of the mean's 95% confidence interval"))
 
     env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATES / "report")),
                              autoescape=True, undefined=jinja2.StrictUndefined)

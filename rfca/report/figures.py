@@ -274,7 +274,8 @@ def lab_comparison(compare: pd.DataFrame):
     for ax, q, label in ((axes[0], "peak_MPa", "uniaxial strength (MPa)"),
                          (axes[1], "E_MPa", "elastic modulus E (MPa)")):
         ax.plot(compare["fine_fraction"], compare[f"{q}_lab"], "ks-", label="laboratory")
-        ax.plot(compare["fine_fraction"], compare[f"{q}_sim"], "o-", color="#1f77b4", label="simulation")
+        ax.errorbar(compare["fine_fraction"], compare[f"{q}_sim"], yerr=compare[f"{q}_sim_sd"],
+                    fmt="o-", color="#1f77b4", capsize=3, label="simulation (mean, sd over seeds)")
         for _, r in compare.iterrows():
             ax.annotate(f"{r[f'{q}_gap_pct']:+.0f}%", (r["fine_fraction"], r[f"{q}_sim"]),
                         textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)

@@ -113,7 +113,8 @@ def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, 
     assert not (out / "checkpoint.json").exists()   # a finished specimen carries no checkpoint
     # the same specimen as built in one go, up to round-off growing after the reload
     whole = json.loads((runs["uct"] / "specimen" / "specimen.json").read_text())
-    assert summary["resumed_from"] and whole["resumed_from"] is None   # provenance is recorded
+    assert summary["resumed_after_layer"] == records[0]["layer"]   # provenance is recorded
+    assert whole["resumed_after_layer"] is None
     assert (summary["n_fine"], summary["n_coarse"]) == (whole["n_fine"], whole["n_coarse"])
     assert summary["porosity"] == pytest.approx(whole["porosity"], abs=0.005)
     assert report.specimen_figure(out, SPEC.fine_fraction).read_bytes()[:4] == b"\x89PNG"

@@ -46,6 +46,36 @@ def test_propagated_errors_match_a_monte_carlo():
     assert np.std([f.phi_deg for f in fits]) == pytest.approx(one.phi_deg_se, rel=0.3)
 
 
+def test_replicate_scatter_by_condition_leaves_out_single_seeds_and_failed_runs():
+    rows = [dict(test="uct", fine_fraction=0.3, sigma3_MPa=0.0, seed=s, status="done",
+                 peak_MPa=p, E_MPa=200.0 + s) for s, p in enumerate([1.0, 1.1, 0.9, 1.2], 1)]
+    rows += [dict(test="uct", fine_fraction=0.3, sigma3_MPa=0.0, seed=5, status="failed",
+                  peak_MPa=50.0, E_MPa=1.0),                        # a failed run is no replicate
+             dict(test="uct", fine_fraction=0.7, sigma3_MPa=0.0, seed=1, status="done",
+                  peak_MPa=2.0, E_MPa=300.0)]                       # one seed: no scatter
+    rows += [dict(test="tension", fine_fraction=0.3, sigma3_MPa=0.0, seed=s, status="done",
+                  peak_MPa=0.1 * s, E_MPa=math.nan) for s in (1, 2)]
+    out = study.replicate_scatter(pd.DataFrame(rows)).set_index(["test", "fine_fraction"])
+    assert sorted(out.index) == [("tension", 0.3), ("uct", 0.3)]
+    uct = out.loc[("uct", 0.3)]
+    sd = math.sqrt(0.05 / 3)    # deviations +-0.05, +-0.15 from the mean 1.05
+    assert uct.n_seeds == 4 and uct.peak_MPa_mean == pytest.approx(1.05)
+    assert uct.peak_MPa_sd == pytest.approx(sd) and uct.peak_MPa_cv_pct == pytest.approx(100 * sd / 1.05)
+    assert uct.peak_MPa_ci95 == pytest.approx(3.182446 * sd / 2)   # t(0.975, 3 dof)
+    assert math.isnan(out.loc[("tension", 0.3)].E_MPa_mean)     # tension runs have no E
+
+
+def test_replicate_confidence_intervals_cover_the_true_mean_95_percent_of_the_time():
+    rng = np.random.default_rng(3)
+    rows = [dict(test="uct", fine_fraction=float(i), sigma3_MPa=0.0, seed=s,
+                 peak_MPa=rng.normal(1.0, 0.1), E_MPa=rng.normal(200.0, 20.0))
+            for i in range(1000) for s in range(5)]
+    out = study.replicate_scatter(pd.DataFrame(rows))
+    for q, true in (("peak_MPa", 1.0), ("E_MPa", 200.0)):
+        covered = (abs(out[f"{q}_mean"] - true) <= out[f"{q}_ci95"]).mean()
+        assert covered == pytest.approx(0.95, abs=0.02), q   # 3 binomial sd of 1,000 trials
+
+
 def test_too_few_sigma3_levels_is_an_error_not_a_number():
     with pytest.raises(UntrustedFit, match="2 distinct sigma3 level"):
         mohr_coulomb.fit([0.0, 0.0, 0.4, 0.4], [1.0, 1.1, 2.5, 2.6])
@@ -201,3 +231,20 @@ def test_a_report_without_its_run_directories_names_what_is_missing(tmp_path):
         shutil.copy(example / name, tmp_path / name)
     with pytest.raises(ParseError, match="particles.csv.*missing.*rerun 'rfca campaign'"):
         report.build(tmp_path)
+
+
+def test_lab_comparison_averages_replicate_seeds_and_gives_their_spread():
+    from rfca import report
+    lab = pd.DataFrame({"H": [0.3, 0.7, 0.5], "ucs_MPa": [1.29, 2.0, 1.5],
+                        "E_MPa": [372.0, 400.0, 380.0]})
+    sim = pd.DataFrame({"status": "done", "test": "uct", "sigma3_MPa": 0.0,
+                        "fine_fraction": [0.3, 0.3, 0.3, 0.7, 0.3],
+                        "peak_MPa": [0.8, 1.0, 0.9, 1.6, 9.0], "E_MPa": [180.0, 200.0, 190.0, 300.0, 9.0]})
+    sim.loc[4, "status"] = "failed"   # not averaged in
+    out = report.lab_comparison(sim, lab).set_index("fine_fraction")
+    assert list(out.index) == [0.3, 0.7]              # no simulation at H = 0.5
+    assert out.loc[0.3, "n_sim"] == 3 and out.loc[0.3, "peak_MPa_sim"] == pytest.approx(0.9)
+    assert out.loc[0.3, "peak_MPa_sim_sd"] == pytest.approx(0.1)
+    assert out.loc[0.3, "E_MPa_gap_pct"] == pytest.approx(100 * (190 / 372 - 1))
+    assert math.isnan(out.loc[0.7, "peak_MPa_sim_sd"])   # one run has no spread
+    report.figures.lab_comparison(out.reset_index())     # draws with and without error bars

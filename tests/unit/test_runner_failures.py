@@ -140,6 +140,13 @@ def test_a_specimen_from_other_inputs_is_refused_before_any_engine_starts(tmp_pa
     assert not (tmp_path / "run").exists()
 
 
+def test_a_built_specimen_and_a_specimen_cache_together_are_refused(tmp_path):
+    with pytest.raises(InputError, match="not both"):
+        runner.run(tiny_run(), tmp_path / "run", engine=FakeYade("crash"),
+                   specimen_dir=tmp_path / "built", specimen_cache=tmp_path / "cache")
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.parametrize("threads", [0, 1.5, 10_000])
 def test_engine_threads_out_of_range_are_refused_before_any_engine_starts(tmp_path, threads):
     with pytest.raises(InputError, match="threads"):
