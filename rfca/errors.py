@@ -14,6 +14,9 @@ class InputError(RfcaError, ValueError):
         prefix = f"{where}: " if where else ""
         super().__init__(f"{prefix}{field} = {value!r} is invalid; allowed: {allowed}")
 
+    def __reduce__(self):   # rebuilt from its fields when it crosses a process (Dask workers)
+        return type(self), (self.field, self.value, self.allowed, self.where)
+
 
 class EngineNotFound(RfcaError):
     """The DEM engine executable is not installed."""
@@ -28,6 +31,9 @@ class EngineFailed(RfcaError):
         if log_tail:
             msg += "\n--- log tail ---\n" + log_tail
         super().__init__(msg)
+
+    def __reduce__(self):
+        return type(self), (self.reason, self.run_dir, self.log_tail)
 
 
 class ParseError(RfcaError):

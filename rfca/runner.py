@@ -5,8 +5,9 @@ done or has failed, so a finished run is never half-written and a failed one kee
 """
 from __future__ import annotations
 
-import json
 import fcntl
+import json
+import math
 import os
 import shutil
 import signal
@@ -24,9 +25,9 @@ from .errors import EngineFailed, InputError, ParseError
 from .materials import Material, ModelOptions
 from .runspec import RunSpec, deck_digest, state_hash
 from .specimen import SpecimenSpec
-from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, mark_running, publish,
-                        read_status, remove_dead_staging, staging_dir, stopped_attempts,
-                        write_json_atomic, write_text_atomic)
+from .workspace import (SPEC_FILE, check_unclaimed, checkpoint_time, end_attempt, mark_running,
+                        read_status, staging_dir, stopped_attempts, write_json_atomic,
+                        write_text_atomic)
 
 LOG_FILE = "engine.log"
 LOG_TAIL_LINES = 30
@@ -132,12 +133,13 @@ def resume_checkpoint(workdir: Path, inputs: dict[str, str], names: list[str],
     """Copy the newest checkpoint of the earlier attempts that ran exactly these inputs into
     ``workdir``, so the deck resumes after its last saved layer; returns that attempt."""
     usable = [old for old in previous
-              if all((old / name).is_file() for name in names) and same_inputs(old, inputs)]
+              if checkpoint_time(old, names) > -math.inf and same_inputs(old, inputs)]
     if not usable:
         return None
-    newest = max(usable, key=lambda old: max((old / name).stat().st_mtime for name in names))
-    for name in names:
-        shutil.copy2(newest / name, workdir / name)
+    newest = max(usable, key=lambda old: checkpoint_time(old, names))
+    for name in names:   # through a temporary name: an interrupted copy is no checkpoint
+        shutil.copy2(newest / name, workdir / f".{name}.copy")
+        os.replace(workdir / f".{name}.copy", workdir / name)
     return newest
 
 
@@ -196,7 +198,7 @@ def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile,
         status = read_status(final)
         if status is None or status.get("status") != "done":
             summary = prepare_specimen(run_spec.specimen, final, run_spec.material,
-                                       run_spec.options, run_spec.engine, run_spec.timeout_s)
+                                       run_spec.options, engine, run_spec.timeout_s)
             return final, summary["engine_process_s"]
     return final, 0.0
 
@@ -216,29 +218,54 @@ def check_built_specimen(run_spec: RunSpec, engine: Engine, source: Path) -> Non
 
 
 def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = None,
-                     options: ModelOptions | None = None, engine_name: str = "yade",
+                     options: ModelOptions | None = None, engine: Engine | None = None,
                      timeout_s: float = 7200.0, progress: Progress | None = None,
                      threads: int = 1) -> dict:
-    """Build a specimen alone into ``out`` (used to check the paper-size packings)."""
+    """Build a specimen alone into ``out`` (used to check the paper-size packings); a finished
+    specimen of the same inputs there is returned as it is."""
     validate.number("threads", threads, 1, os.cpu_count() or 1, integer=True)
-    engine = get_engine(engine_name)
+    engine = engine or get_engine("yade")
+    material, options, out = material or Material(), options or ModelOptions(), Path(out)
+    status = read_status(out)
+    if status is None:
+        check_unclaimed(out)
+    elif status.get("status") == "done":
+        inputs = engine.specimen_inputs(spec, material, options, specimen.loose_layers(spec))
+        if not same_inputs(out, inputs):
+            raise InputError("out", str(out), "a new directory or one holding this same specimen "
+                             "(it holds a specimen built from other inputs)")
+        return json.loads((out / "specimen.json").read_text())
     profile = engine.profile()
-    out = Path(out)
     previous = stopped_attempts(out)   # they keep their layer checkpoints
     staging = staging_dir(out)
     mark_running(staging)
     try:
-        summary = build_specimen(spec, material or Material(), options or ModelOptions(), engine,
-                                 profile, staging, timeout_s, progress, previous, threads)
-        write_json_atomic(staging / STATUS_FILE, {"status": "done"})
-        return summary
-    except (EngineFailed, ParseError) as exc:
-        write_json_atomic(staging / STATUS_FILE, {"status": "failed", "reason": str(exc)})
-        raise
-    finally:
-        (staging / RUNNING_FILE).unlink(missing_ok=True)
-        publish(staging, out)
-        remove_dead_staging(out)   # the new attempt holds the newest checkpoint
+        summary = build_specimen(spec, material, options, engine, profile, staging, timeout_s,
+                                 progress, previous, threads)
+    except BaseException as exc:
+        raise end_failed_attempt(staging, out, exc, {}, engine.checkpoint_files())
+    end_attempt(staging, out, {"status": "done"})
+    return summary
+
+
+def end_failed_attempt(staging: Path, out: Path, exc: BaseException, record: dict,
+                       checkpoint_files: Sequence[str], checkpoint_dir: str = "") -> BaseException:
+    """Record why the attempt at ``out`` stopped and put it in place (workspace.end_attempt);
+    returns the exception for the caller to raise, an engine or parse failure naming ``out``.
+    An unforeseen error is recorded as what it was; Ctrl-C or a kill as 'interrupted'."""
+    if isinstance(exc, (EngineFailed, ParseError)):
+        reason = exc.reason if isinstance(exc, EngineFailed) else str(exc)
+        tail = exc.log_tail if isinstance(exc, EngineFailed) else ""
+        failure, raised = {"reason": reason, "log_tail": tail}, EngineFailed(reason, str(out), tail)
+    elif isinstance(exc, (KeyboardInterrupt, SystemExit)):
+        failure, raised = {"reason": "interrupted"}, exc
+    else:
+        failure, raised = {"reason": f"{type(exc).__name__}: {exc}"}, exc
+    end_attempt(staging, out, {"status": "failed", **failure, **record}, checkpoint_files,
+                checkpoint_dir)
+    if raised is not exc:
+        raised.__cause__ = exc
+    return raised
 
 
 def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path) -> dict:
@@ -285,7 +312,9 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
     run_spec = replace(run_spec, engine_version=profile.version)
     out = Path(out)
     status = read_status(out)
-    if status is not None:
+    if status is None:
+        check_unclaimed(out)
+    else:
         if status.get("run_hash") != run_spec.run_hash():
             raise InputError("out", str(out), "an empty directory or one holding this same run "
                              f"(it holds run {status.get('run_hash')})")
@@ -302,6 +331,7 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
     write_text_atomic(staging / SPEC_FILE, json.dumps(spec_record, indent=1, sort_keys=True) + "\n")
     mark_running(staging)
     started = time.time()
+    names = engine.checkpoint_files()
     try:
         if specimen_dir is not None:
             shutil.copytree(specimen_dir, staging / "specimen")
@@ -319,23 +349,8 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
         result["run_hash"] = run_spec.run_hash()
         result["executed_by"] = {"host": socket.gethostname(), "pid": os.getpid()}
         write_json_atomic(staging / "result.json", result)
-        write_json_atomic(staging / STATUS_FILE, {"status": "done", "run_hash": run_spec.run_hash()})
-        (staging / RUNNING_FILE).unlink()
-        publish(staging, out)
-        return result
-    except (EngineFailed, ParseError) as exc:
-        reason = exc.reason if isinstance(exc, EngineFailed) else str(exc)
-        tail = exc.log_tail if isinstance(exc, EngineFailed) else ""
-        write_json_atomic(staging / STATUS_FILE, {"status": "failed", "reason": reason,
-                                                  "log_tail": tail, "run_hash": run_spec.run_hash()})
-        (staging / RUNNING_FILE).unlink(missing_ok=True)
-        publish(staging, out)
-        raise EngineFailed(reason, str(out), tail) from exc
-    except BaseException:
-        write_json_atomic(staging / STATUS_FILE, {"status": "failed", "reason": "interrupted",
-                                                  "run_hash": run_spec.run_hash()})
-        (staging / RUNNING_FILE).unlink(missing_ok=True)
-        publish(staging, out)
-        raise
-    finally:
-        remove_dead_staging(out)   # the new attempt holds the newest checkpoint, if any
+    except BaseException as exc:
+        raise end_failed_attempt(staging, out, exc, {"run_hash": run_spec.run_hash()}, names,
+                                 "specimen")
+    end_attempt(staging, out, {"status": "done", "run_hash": run_spec.run_hash()})
+    return result

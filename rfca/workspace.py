@@ -2,12 +2,16 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import socket
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
+
+from .errors import InputError
 
 STATUS_FILE = "status.json"
 SPEC_FILE = "spec.json"
@@ -39,6 +43,14 @@ def read_status(run_dir: Path) -> dict | None:
         return json.loads((run_dir / STATUS_FILE).read_text())
     except (FileNotFoundError, json.JSONDecodeError):
         return None
+
+
+def check_unclaimed(final: Path) -> None:
+    """Refuse an output path that exists but was not written by rfca: finishing an attempt
+    replaces what is there, and a user's own files must never be removed."""
+    if final.exists() and (not final.is_dir() or any(final.iterdir())):
+        raise InputError("out", str(final), "a new or empty directory, or one rfca wrote (it "
+                         "holds files without an rfca status.json: choose another directory)")
 
 
 def staging_dir(final: Path) -> Path:
@@ -97,3 +109,32 @@ def remove_dead_staging(final: Path) -> None:
     for staging in stopped_attempts(final):
         if staging != final:
             shutil.rmtree(staging, ignore_errors=True)
+
+
+def checkpoint_time(directory: Path, names: Sequence[str]) -> float:
+    """When the complete checkpoint (all of ``names``) in ``directory`` was saved; -inf if none."""
+    paths = [directory / name for name in names]
+    if not paths or not all(p.is_file() for p in paths):
+        return -math.inf
+    return max(p.stat().st_mtime for p in paths)
+
+
+def end_attempt(staging: Path, final: Path, status: dict, checkpoint_files: Sequence[str] = (),
+                checkpoint_dir: str = "") -> None:
+    """Record how the attempt in ``staging`` ended, move it into place at ``final`` and remove
+    what stopped attempts left beside it. An attempt that did not finish and holds an older
+    checkpoint (in ``checkpoint_dir``) than another stopped attempt, e.g. one interrupted before
+    it had copied or saved one, is discarded instead: no checkpoint a resume needs is lost."""
+    write_json_atomic(staging / STATUS_FILE, status)
+    (staging / RUNNING_FILE).unlink(missing_ok=True)
+
+    def saved(attempt: Path) -> float:
+        return checkpoint_time(attempt / checkpoint_dir, checkpoint_files)
+
+    if status.get("status") != "done" and any(saved(other) > saved(staging)
+                                             for other in stopped_attempts(final)
+                                             if other != staging):
+        shutil.rmtree(staging, ignore_errors=True)
+        return
+    publish(staging, final)
+    remove_dead_staging(final)

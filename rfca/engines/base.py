@@ -7,6 +7,7 @@ which files come out, how to read them into engine-neutral tables).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Protocol
@@ -31,10 +32,12 @@ def _finalize(value: object) -> str:
         return str(value)  # StrictUndefined raises here: a missing value is an error, not a blank
     if isinstance(value, bool):
         return "True" if value else "False"
-    if isinstance(value, (int, float)):
+    if isinstance(value, numbers.Integral):   # NumPy's too: their repr is not a Python literal
+        return repr(int(value))
+    if isinstance(value, numbers.Real):
         if not math.isfinite(value):
             raise jinja2.TemplateError(f"non-finite number {value!r} cannot reach a deck")
-        return repr(value)
+        return repr(float(value))
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_finalize(v) for v in value) + "]"
     raise jinja2.TemplateError(

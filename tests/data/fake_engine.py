@@ -1,4 +1,5 @@
-"""A stand-in engine for error-handling unit tests only: crash, hang, NaN, or progress records."""
+"""A stand-in engine for error-handling unit tests only: crash, hang, NaN, progress records,
+or a checkpoint saved before a crash."""
 import sys
 import time
 
@@ -20,3 +21,8 @@ if mode == "progress":
     sys.exit(0)
 if mode == "incomplete":
     sys.exit(0)
+if mode == "checkpoint":   # saves a layer checkpoint, then crashes
+    for name in ("checkpoint.json", "checkpoint.yade.gz"):
+        with open(name, "w") as out:
+            out.write("layer 1 of the new attempt")
+    sys.exit(1)

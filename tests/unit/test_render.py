@@ -58,6 +58,15 @@ def test_unquoted_value_of_another_type_is_refused():
         template.render(value=float("nan"))
 
 
+def test_numpy_numbers_reach_a_deck_as_python_literals():
+    import numpy as np
+    template = make_environment("yade", python_literal).from_string("x = {{ value }}")
+    assert template.render(value=np.float64(3e5)) == "x = 300000.0"   # not np.float64(300000.0)
+    assert template.render(value=[np.int64(7), np.float32(0.5)]) == "x = [7, 0.5]"
+    with pytest.raises(jinja2.TemplateError, match="non-finite"):
+        template.render(value=np.float64("inf"))
+
+
 def test_missing_template_value_is_an_error_not_a_blank():
     env = make_environment("yade", python_literal)
     with pytest.raises(jinja2.UndefinedError):

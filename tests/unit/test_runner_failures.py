@@ -171,3 +171,80 @@ def test_the_newest_checkpoint_of_the_stopped_attempts_is_resumed(tmp_path):
     assert runner.resume_checkpoint(work, inputs, names, attempts) == attempts[1]
     assert (work / "checkpoint.json").read_text() == "layer 5"   # not 3, not another deck's 7
     assert runner.resume_checkpoint(work, {"specimen.py": "x"}, names, attempts) is None
+
+
+def test_a_directory_rfca_did_not_write_is_refused_and_left_alone(tmp_path):
+    mine = tmp_path / "mydata"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("a user's file")
+    with pytest.raises(InputError, match="out = .*mydata.*without an rfca status.json"):
+        runner.run(tiny_run(), mine, engine=FakeYade("crash"))
+    with pytest.raises(InputError, match="without an rfca status.json"):
+        runner.prepare_specimen(tiny_run().specimen, mine, engine=FakeYade("crash"))
+    assert [p.name for p in tmp_path.iterdir()] == ["mydata"]   # no attempt was started
+    assert (mine / "notes.txt").read_text() == "a user's file"
+
+
+def _stopped_specimen_attempt(out: Path, engine, spec) -> Path:
+    """A killed earlier attempt at ``out`` with the deck inputs of ``spec`` and a layer checkpoint."""
+    old = staging_dir(out)
+    run_spec = tiny_run()
+    runner.write_inputs(old, engine.specimen_inputs(spec, run_spec.material, run_spec.options,
+                                                    specimen.loose_layers(spec)))
+    for name in engine.checkpoint_files():
+        (old / name).write_text("layer 3 of the old attempt")
+        os.utime(old / name, (1000, 1000))
+    return old
+
+
+def test_an_attempt_interrupted_before_its_checkpoint_copy_keeps_the_old_checkpoint(tmp_path,
+                                                                                     monkeypatch):
+    engine, spec, out = FakeYade("crash"), tiny_run().specimen, tmp_path / "specimen"
+    old = _stopped_specimen_attempt(out, engine, spec)
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(runner, "resume_checkpoint", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        runner.prepare_specimen(spec, out, engine=engine)
+    assert [p for p in tmp_path.iterdir()] == [old]   # the new attempt was discarded
+    assert (old / "checkpoint.json").read_text() == "layer 3 of the old attempt"
+
+
+def test_an_attempt_that_saved_a_newer_checkpoint_replaces_the_older_one(tmp_path):
+    engine, spec, out = FakeYade("checkpoint"), tiny_run().specimen, tmp_path / "specimen"
+    old = _stopped_specimen_attempt(out, engine, spec)
+    with pytest.raises(EngineFailed, match="exited with code 1"):
+        runner.prepare_specimen(spec, out, engine=engine)
+    assert not old.exists() and read_status(out)["status"] == "failed"
+    assert (out / "checkpoint.json").read_text() == "layer 1 of the new attempt"
+
+
+def test_a_finished_specimen_is_returned_and_one_of_other_inputs_refused(tmp_path):
+    engine, spec, out = FakeYade("crash"), tiny_run().specimen, tmp_path / "specimen"
+    runner.write_inputs(out, engine.specimen_inputs(spec, tiny_run().material, tiny_run().options,
+                                                    specimen.loose_layers(spec)))
+    write_json_atomic(out / "specimen.json", {"porosity": 0.17})
+    write_json_atomic(out / "status.json", {"status": "done"})
+    # the fake engine would crash if it were started
+    assert runner.prepare_specimen(spec, out, engine=engine) == {"porosity": 0.17}
+    with pytest.raises(InputError, match="built from other inputs"):
+        runner.prepare_specimen(specimen.profile("tiny").specimen(0.5), out, engine=engine)
+
+
+def test_an_unforeseen_error_is_recorded_as_what_it_was(tmp_path, monkeypatch):
+    def broken(*args):
+        raise KeyError("sigma1_Pa")
+    monkeypatch.setattr(runner, "build_specimen", broken)
+    with pytest.raises(KeyError):
+        runner.run(tiny_run(), tmp_path / "run", engine=FakeYade("crash"))
+    assert read_status(tmp_path / "run")["reason"] == "KeyError: 'sigma1_Pa'"
+
+
+def test_errors_survive_the_trip_to_another_process():
+    import pickle
+    failed = pickle.loads(pickle.dumps(EngineFailed("timeout after 1 s", "/runs/a", "last line")))
+    assert (failed.reason, failed.run_dir, failed.log_tail) == ("timeout after 1 s", "/runs/a",
+                                                                "last line")
+    bad = pickle.loads(pickle.dumps(InputError("sigma3_MPa", -1, "[0, 0.8] MPa", "c.toml")))
+    assert str(bad) == str(InputError("sigma3_MPa", -1, "[0, 0.8] MPa", "c.toml"))
