@@ -5,6 +5,7 @@ import functools
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 from . import validate
 from .errors import InputError
@@ -60,7 +61,7 @@ class RunSpec:
 
     def state_point(self) -> dict:
         """The canonical parameters that define the result (timeout excluded: it does not), with
-        a digest of the engine's deck templates: a changed deck never reuses an old run."""
+        the digest of the engine's decks and the code around them (deck_digest)."""
         d = self.to_dict()
         d.pop("timeout_s")
         d["deck_digest"] = deck_digest(self.engine)
@@ -82,12 +83,23 @@ class RunSpec:
                    timeout_s=d.get("timeout_s", 3600.0))
 
 
+# The code besides the templates that decides what an engine computes and what is read back:
+# the specimen fill, the shared renderer, the engine's own module (mapping, controls, readers)
+# and the output tables.
+DECK_CODE = ("specimen.py", "engines/base.py", "engines/{engine}.py", "outputs.py")
+
+
 @functools.lru_cache(maxsize=None)
 def deck_digest(engine: str) -> str:
-    """A digest of every template file of ``engine``."""
+    """A digest of ``engine``'s deck templates and of the code that fills them in and reads their
+    outputs (DECK_CODE): any change there gives new run and specimen identities, so a campaign
+    never reuses a run that other code made or read."""
     from .engines.base import TEMPLATES
+    package = Path(__file__).resolve().parent
+    files = [*sorted((TEMPLATES / engine).glob("*.j2")),
+             *(package / name.format(engine=engine) for name in DECK_CODE)]
     h = hashlib.sha256()
-    for path in sorted((TEMPLATES / engine).glob("*.j2")):
+    for path in files:
         h.update(path.name.encode() + b"\0" + path.read_bytes())
     return h.hexdigest()[:16]
 

@@ -39,13 +39,18 @@ def lab_comparison(table: pd.DataFrame, lab: pd.DataFrame) -> pd.DataFrame:
     """Simulated UCT (or unconfined triaxial) peak and E against laboratory UCS and E, per H:
     the mean over the runs (replicate seeds), their standard deviation and the relative gap."""
     sim = table[(table["status"] == "done") & (table["sigma3_MPa"] == 0) & (table["test"] != "tension")]
+    # the laboratory tests are uniaxial: the simulated UCT where there is one, else the unconfined
+    # biaxial test (never both averaged: their boundary conditions differ)
+    with_uct = sim.loc[sim["test"] == "uct", "fine_fraction"]
+    sim = sim[(sim["test"] == "uct") | ~sim["fine_fraction"].isin(with_uct)]
     grouped = sim.groupby("fine_fraction")
     mean, sd = grouped[["peak_MPa", "E_MPa"]].mean(), grouped[["peak_MPa", "E_MPa"]].std()
     rows = []
     for _, r in lab.iterrows():
         h = float(r["H"])
         if h in mean.index:
-            row = {"fine_fraction": h, "n_sim": int(grouped.size()[h]),
+            row = {"fine_fraction": h, "sim_test": grouped["test"].first()[h],
+                   "n_sim": int(grouped.size()[h]),
                    "peak_MPa_lab": r["ucs_MPa"], "E_MPa_lab": r["E_MPa"]}
             for q in ("peak_MPa", "E_MPa"):
                 # the seed-to-seed sd (NaN for one seed) tells a gap from specimen scatter

@@ -24,10 +24,28 @@ def write(tmp_path, text):
     return path
 
 
-@pytest.mark.parametrize("name", ["smoke.toml", "quick.toml", "paper.toml"])
+@pytest.mark.parametrize("name", sorted(p.name for p in CAMPAIGNS.glob("*.toml")))
 def test_shipped_campaigns_are_valid(name):
     camp = campaign.load(CAMPAIGNS / name)
     assert camp.run_specs()
+
+
+@pytest.mark.parametrize("changed", ["yade.py", "outputs.py", "specimen.py", "uct.py.j2"])
+def test_a_run_made_or_read_by_other_code_has_another_identity(changed, monkeypatch):
+    from rfca import runspec
+    spec = campaign.parse(__import__("tomllib").loads(GOOD)).run_specs()[0]
+    runspec.deck_digest.cache_clear()
+    before = spec.run_hash()
+    read = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes",
+                        lambda p: read(p) + (b"# edited" if p.name == changed else b""))
+    runspec.deck_digest.cache_clear()
+    try:
+        assert spec.run_hash() != before
+    finally:
+        monkeypatch.undo()
+        runspec.deck_digest.cache_clear()
+    assert spec.run_hash() == before
 
 
 def test_expansion_is_one_run_per_point():
