@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import __version__, runner, specimen
+from . import __version__, executor, runner, specimen
 from .analysis import study
 from .errors import RfcaError
 from .runspec import TESTS, LoadingSpec, RunSpec
@@ -87,7 +87,7 @@ def _contacts(args: argparse.Namespace) -> int:
 
 
 def _campaign(args: argparse.Namespace) -> int:
-    from . import campaign as campaign_file, executor
+    from . import campaign as campaign_file
     camp = campaign_file.load(Path(args.file))
     started = time.time()
     table = executor.run_campaign(camp, Path(args.out), scheduler=args.scheduler,
@@ -178,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="address of an existing Dask scheduler (default: an embedded cluster)")
     camp.add_argument("--workers", type=int, default=None,
                       help="embedded cluster size (default: one engine process per core)")
-    camp.add_argument("--progress", choices=("bar", "jsonl", "quiet"), default="bar")
+    camp.add_argument("--progress", choices=executor.PROGRESS_MODES, default="bar")
     camp.set_defaults(func=_campaign)
 
     st = sub.add_parser("status", help="done, failed (with the reason), running and pending runs")

@@ -8,6 +8,7 @@ import pandas as pd
 
 from .analysis import curves
 from .engines.base import EngineOutputs
+from .errors import ParseError
 from .specimen import COARSE, FINE
 
 MPA, MM = 1e6, 1e-3
@@ -64,6 +65,14 @@ def curve_table(raw: pd.DataFrame, cracks: pd.DataFrame) -> pd.DataFrame:
     iters = raw["iter"].to_numpy()
     break_iters = np.sort(cracks["iter"].to_numpy())
     curve["bonds_broken"] = np.searchsorted(break_iters, iters, side="right")
+    if "bonds_broken_scanned" in raw:
+        # the deck's own running count: every bond it found broken must be in the breaks list
+        short = curve["bonds_broken"] < raw["bonds_broken_scanned"]
+        if short.any():
+            i = int(np.argmax(short.to_numpy()))
+            raise ParseError(f"the engine counted {int(raw['bonds_broken_scanned'].iloc[i])} broken "
+                             f"bonds by iteration {int(iters[i])} but its breaks list holds "
+                             f"{int(curve['bonds_broken'].iloc[i])}: the breaks output is incomplete")
     for column, values in (("mode", BREAK_MODES), ("contact_type", CONTACT_TYPES)):
         for value in values:
             sub = np.sort(cracks.loc[cracks[column] == value, "iter"].to_numpy())

@@ -11,6 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 from . import __version__
+from .errors import InputError
 from .runspec import RunSpec
 from .workspace import read_status, staging_alive, write_json_atomic, write_text_atomic
 
@@ -38,7 +39,8 @@ def write_plan(campaign_dir: Path, specs: list[RunSpec], source: str) -> None:
 def read_plan(campaign_dir: Path) -> list[RunSpec]:
     path = Path(campaign_dir) / PLAN_FILE
     if not path.exists():
-        raise FileNotFoundError(f"{path} is missing: is {campaign_dir} a campaign directory?")
+        raise InputError("campaign directory", str(campaign_dir),
+                         f"a directory written by 'rfca campaign' (it has no {PLAN_FILE})")
     return [RunSpec.from_dict(r["spec"]) for r in json.loads(path.read_text())["runs"]]
 
 

@@ -108,7 +108,11 @@ def check_outputs(workdir: Path, expected: list[str], params: dict) -> None:
     if missing:
         raise EngineFailed(f"missing outputs: {', '.join(missing)}", str(workdir),
                            log_tail(workdir / LOG_FILE))
-    echo = json.loads((workdir / "echo.json").read_text())
+    try:
+        echo = json.loads((workdir / "echo.json").read_text())
+    except json.JSONDecodeError as exc:
+        raise EngineFailed(f"the deck's parameter echo is not JSON ({exc})", str(workdir),
+                           log_tail(workdir / LOG_FILE)) from exc
     asked = json.loads(json.dumps(params))
     if echo != asked:
         diff = sorted(k for k in set(echo) | set(asked) if echo.get(k) != asked.get(k))
@@ -169,6 +173,7 @@ def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions
                   engine.specimen_params(spec, material, options, loose))
     packing, info = engine.read_packing(workdir)
     summary = specimen.summarize(packing, spec, info["height_m"] * 1e3)
+    specimen.check_counts(summary)
     summary.update(compaction_steps=info["steps"], compaction_layers=info["layers"],
                    final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6, engine_process_s=seconds,
                    engine=profile.name, engine_version=profile.version, engine_threads=threads,

@@ -6,17 +6,16 @@ Lengths are in mm at the interface and inside the arrays; decks receive SI value
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
 from . import validate
-from .errors import InputError
+from .errors import InputError, ParseError
 
 FINE, COARSE = 0, 1
-CLASS_NAMES = {FINE: "fine", COARSE: "coarse"}
 
 
 @dataclass(frozen=True)
@@ -46,10 +45,10 @@ class SpecimenSpec:
         if self.fine_diameter_mm[1] >= self.coarse_diameter_mm[0]:
             raise InputError("fine_diameter_mm", self.fine_diameter_mm,
                              f"a range below coarse_diameter_mm[0] = {self.coarse_diameter_mm[0]} mm")
+        validate.number("n_layers", self.n_layers, 1, 100, integer=True)
         if self.coarse_diameter_mm[1] > min(self.width_mm, self.height_mm / self.n_layers):
             raise InputError("coarse_diameter_mm", self.coarse_diameter_mm,
                              "a maximum below the width and the layer height of the specimen")
-        validate.number("n_layers", self.n_layers, 1, 100, integer=True)
         validate.number("fill_area_fraction", self.fill_area_fraction, 0.05, 0.45)
         validate.number("compaction_stress_MPa", self.compaction_stress_MPa, 0.001, 10, unit="MPa")
         validate.number("seed", self.seed, 0, 2**31 - 1, integer=True)
@@ -69,7 +68,6 @@ class Profile:
     porosity: float
     n_layers: int
     scales: str
-    defaults: dict = field(default_factory=dict)
 
     def specimen(self, fine_fraction: float, seed: int = 1, **overrides) -> SpecimenSpec:
         fine = tuple(round(d * self.fine_diameter_factor, 6) for d in PAPER_FINE_DIAMETER_MM)
@@ -89,7 +87,7 @@ PROFILES: dict[str, Profile] = {
                 "coarse sizes as the paper. A few hundred discs: for tests."),
         Profile("quick", 16.0, 32.0, 3.0, 0.16, 8,
                 "specimen 16 x 32 mm (0.32 x the paper's), fine diameters x3 (0.72-0.81 mm), "
-                "porosity 0.16; coarse sizes and 8 layers as the paper. 230-690 discs."),
+                "porosity 0.16; coarse sizes and 8 layers as the paper. 190-690 discs."),
         Profile("paper", 50.0, 100.0, 1.0, 0.072, 8,
                 "the paper's geometry: 50 x 100 mm, Table 3 sizes, porosity 0.072 implied by "
                 "Table 2's counts, 8 layers. 10,000-64,000 discs."),
@@ -244,3 +242,13 @@ def summarize(packing: pd.DataFrame, spec: SpecimenSpec, height_mm: float) -> di
         "layer_porosity_spread": float(bands.max() - bands.min()),
         **overlap_stats(packing),
     }
+
+
+def check_counts(summary: dict) -> None:
+    """A packing holds exactly the discs the fill placed by Eq. 2-3: none lost, none added twice
+    (as a resume from a checkpoint that disagrees with its layer log would)."""
+    for name in ("fine", "coarse"):
+        got, placed = summary[f"n_{name}"], summary[f"n_{name}_eq3"]
+        if got != placed:
+            raise ParseError(f"the packing holds {got} {name} discs but {placed} were placed: "
+                             "rebuild the specimen into a new directory")

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
+
 E_METHODS = ("regression", "tangent50", "secant50")
 # Regression window on the pre-peak branch, as fractions of the peak load (documented in docs/methods.md).
 REGRESSION_WINDOW = (0.2, 0.6)
@@ -47,7 +49,7 @@ def elastic_modulus(strain: np.ndarray, load: np.ndarray, method: str = "regress
     secant50: load / strain at the first point reaching 50% of the peak.
     """
     if method not in E_METHODS:
-        raise ValueError(f"method = {method!r}; allowed: {', '.join(E_METHODS)}")
+        raise InputError("method", method, ", ".join(E_METHODS))
     strain, load = np.asarray(strain, float), np.asarray(load, float)
     p, _, ip = peak(strain, load)
     pre_s, pre_l = strain[: ip + 1], load[: ip + 1]

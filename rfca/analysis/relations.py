@@ -141,7 +141,7 @@ def _least_squares(form: Form, X, y) -> tuple[np.ndarray, np.ndarray, float]:
     try:
         popt, pcov = optimize.curve_fit(lambda x, *p: form.func(x, *p), X, y, p0=guess,
                                         maxfev=20000)
-    except (RuntimeError, optimize.OptimizeWarning) as exc:
+    except RuntimeError as exc:
         raise UntrustedFit(f"{form.name}: the least-squares fit did not converge ({exc})") from exc
     sse = float(np.sum((y - form.func(X, *popt)) ** 2))
     return popt, pcov, sse

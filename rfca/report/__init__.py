@@ -16,7 +16,7 @@ from .. import __version__
 from ..analysis import contacts as contact_stats, cracks as crack_stats, study
 from ..engines import get_engine
 from ..engines.base import TEMPLATES
-from ..errors import ParseError
+from ..errors import InputError, ParseError
 from ..materials import Material
 from . import figures
 
@@ -108,6 +108,10 @@ def specimen_figure(specimen_dir: Path, fine_fraction: float, engine_name: str =
 def build(campaign_dir: Path, lab_csv: Path | None = None) -> Path:
     """Write campaign_dir/report/index.html and its figures and tables; returns the page's path."""
     campaign_dir = Path(campaign_dir)
+    missing = [name for name in ("results.csv", "campaign.toml") if not (campaign_dir / name).is_file()]
+    if missing:
+        raise InputError("campaign directory", str(campaign_dir), "a directory written by 'rfca "
+                         f"campaign' (it has no {' or '.join(missing)})")
     out = campaign_dir / "report"
     out.mkdir(exist_ok=True)
     table = pd.read_csv(campaign_dir / "results.csv")

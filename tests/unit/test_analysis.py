@@ -167,10 +167,11 @@ def test_missing_columns_and_nan_are_clear_errors():
 def test_untrusted_mohr_coulomb_fit_withholds_numbers():
     df = _table5_results()
     df = df[df.fine_fraction == 0.1].copy()
-    df["peak_MPa"] = [3.0, 1.0, 4.0, 1.5, 3.5]       # scatter: R2 far below 0.8
+    df["peak_MPa"] = [2.5, 0.4, 3.6, 1.5, 3.9]       # K = 1.95 > 1, but R2 = 0.18
     fits = study.fit_results(df)
-    assert "error" in fits["mohr_coulomb"][0] and "c_MPa" not in fits["mohr_coulomb"][0]
-    assert fits["warnings"]
+    assert fits["mohr_coulomb"][0]["error"] == "untrusted fit: R2 = 0.179 < 0.8"
+    assert "c_MPa" not in fits["mohr_coulomb"][0]
+    assert any("R2 = 0.179 is below 0.8" in w for w in fits["warnings"])
 
 
 def test_contact_statistics_types_shares_and_coordination():
@@ -251,3 +252,11 @@ def test_lab_comparison_averages_replicate_seeds_and_gives_their_spread():
     assert out.loc[0.3, "E_MPa_gap_pct"] == pytest.approx(100 * (190 / 372 - 1))
     assert math.isnan(out.loc[0.7, "peak_MPa_sim_sd"])   # one run has no spread
     report.figures.lab_comparison(out.reset_index())     # draws with and without error bars
+
+
+def test_a_directory_that_is_no_campaign_is_named_as_such(tmp_path):
+    from rfca import report, results
+    with pytest.raises(InputError, match="campaign directory.*no plan.json"):
+        results.read_plan(tmp_path)
+    with pytest.raises(InputError, match="campaign directory.*no results.csv or campaign.toml"):
+        report.build(tmp_path)

@@ -28,7 +28,8 @@ def test_tangent_and_secant_at_half_peak_on_linear_branch():
 
 
 def test_unknown_method_is_refused():
-    with pytest.raises(ValueError, match="regression, tangent50, secant50"):
+    from rfca.errors import InputError
+    with pytest.raises(InputError, match="method = 'chord'.*regression, tangent50, secant50"):
         curves.elastic_modulus(np.arange(5.0), np.arange(5.0), "chord")
 
 

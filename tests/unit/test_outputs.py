@@ -3,6 +3,7 @@ import pandas as pd
 import pytest
 
 from rfca import outputs
+from rfca.errors import ParseError
 
 
 def test_contact_types_by_class():
@@ -30,6 +31,16 @@ def test_curve_counts_broken_bonds_cumulatively_by_mode_and_type():
     assert curve["deviator_MPa"].iloc[-1] == pytest.approx(1.8)
     assert list(curve.columns[:5]) == ["axial_strain", "lateral_strain", "volumetric_strain",
                                        "sigma1_MPa", "sigma3_MPa"]
+
+
+def test_breaks_missing_from_the_breaks_list_are_a_parse_error():
+    cracks = pd.DataFrame({"iter": [15, 25], "mode": ["tensile", "shear"], "contact_type": ["I", "II"]})
+    raw = _raw_curve([10, 20, 30])
+    raw["bonds_broken_scanned"] = [0, 1, 2]
+    assert list(outputs.curve_table(raw, cracks)["bonds_broken"]) == [0, 1, 2]
+    raw["bonds_broken_scanned"] = [0, 1, 3]
+    with pytest.raises(ParseError, match="counted 3 broken bonds by iteration 30 .* holds 2"):
+        outputs.curve_table(raw, cracks)
 
 
 def test_coordination_number_counts_compressive_contacts_only():

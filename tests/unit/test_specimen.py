@@ -63,7 +63,7 @@ def test_overlap_stats_relative_to_smaller_radius():
 
 @pytest.mark.parametrize("field, value", [("fine_fraction", 0.0), ("fine_fraction", 1.0),
                                           ("fine_fraction", -0.1), ("porosity", 0.9),
-                                          ("n_layers", 2.5), ("seed", "1")])
+                                          ("n_layers", 2.5), ("n_layers", 0), ("seed", "1")])
 def test_bad_specimen_values_name_the_field_and_range(field, value):
     with pytest.raises(InputError) as err:
         specimen.profile("tiny").specimen(0.3, **{field: value}) if field != "fine_fraction" \
@@ -82,3 +82,14 @@ def test_compaction_eta_weights_later_layers_by_the_discs_they_hold():
     assert specimen.compaction_eta_s(60.0, 8, 8) == 0.0
     # resumed after layer 6: layer 7 (7 units) took 70 s, layer 8 (8 units) is left
     assert specimen.compaction_eta_s(70.0, 7, 8, first=6) == pytest.approx(80.0)
+
+
+def test_a_packing_with_discs_lost_or_added_twice_is_refused():
+    from rfca.errors import ParseError
+    spec = specimen.profile("tiny").specimen(0.3)
+    loose = specimen.loose_layers(spec)
+    packing = loose[["x_mm", "y_mm", "r_mm", "class"]]
+    specimen.check_counts(specimen.summarize(packing, spec, 24.0))   # as placed: accepted
+    twice = pd.concat([packing, packing[packing["class"] == specimen.COARSE].head(2)])
+    with pytest.raises(ParseError, match="holds .* coarse discs but .* were placed"):
+        specimen.check_counts(specimen.summarize(twice, spec, 24.0))
