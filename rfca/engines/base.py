@@ -15,7 +15,7 @@ from typing import Callable, Protocol
 import jinja2
 import pandas as pd
 
-TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
+TEMPLATES = Path(__file__).resolve().parents[1] / "templates"   # templates/ of the checkout
 COMPLETION_MARKER = "RFCA_DECK_COMPLETE"
 PROGRESS_MARKER = "RFCA_PROGRESS"  # followed by a JSON object on the same log line
 
