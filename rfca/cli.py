@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -14,23 +15,39 @@ from .runspec import TESTS, LoadingSpec, RunSpec
 
 
 def _layer_progress():
-    """A progress callback that prints each compacted layer with the time elapsed and left."""
+    """A progress callback that prints each compacted layer and seating chunk with the time
+    elapsed and an estimate of the time left."""
     started, first = time.monotonic(), 0
+    seating_from = (started, 0)   # (time, seating steps) the seating's rate is measured from
+
+    def say(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
 
     def show(record: dict) -> None:
-        nonlocal started, first
-        if record.get("stage") == "resumed":
-            started, first = time.monotonic(), record["layer"]
-            print(f"resumed from an earlier attempt after layer {first}/{record['layers']}",
-                  file=sys.stderr, flush=True)
-            return
-        elapsed = time.monotonic() - started
-        done, layers = record["layer"], record["layers"]
-        left = specimen.compaction_eta_s(elapsed, done, layers, first)
-        then = ("; seating the packing next (not in the estimates)" if done == layers
-                else f", about {left / 60:.1f} min left to the last layer")
-        print(f"layer {done}/{layers} compacted, {elapsed / 60:.1f} min elapsed{then}",
-              file=sys.stderr, flush=True)
+        nonlocal started, first, seating_from
+        now, stage = time.monotonic(), record.get("stage")
+        if stage == "resumed":
+            started, first = now, record["layer"]
+            seated = record.get("seating_steps")
+            seating_from = (now, seated or 0)
+            say(f"resumed from an earlier attempt after layer {first}/{record['layers']}"
+                + (f" and {seated} seating steps" if seated else ""))
+        elif stage == "seating":
+            steps, cap = record["steps"], record["max_steps"]
+            t0, s0 = seating_from
+            left = (now - t0) / (steps - s0) * (cap - steps) if steps > s0 else math.nan
+            say(f"seating: {steps} steps, wall stress {record['wall_stress_Pa'] / 1e6:.3f} MPa "
+                f"(it stops at rest at {record['seating_stress_Pa'] / 1e6:.3f} MPa, or after "
+                f"{cap} steps: at most {left / 60:.1f} min left)")
+        else:
+            elapsed = now - started
+            done, layers = record["layer"], record["layers"]
+            left = specimen.compaction_eta_s(elapsed, done, layers, first)
+            if done == layers:
+                seating_from = (now, 0)
+            then = ("; seating the packing next" if done == layers
+                    else f", about {left / 60:.1f} min left to the last layer")
+            say(f"layer {done}/{layers} compacted, {elapsed / 60:.1f} min elapsed{then}")
 
     return show
 

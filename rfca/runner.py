@@ -175,7 +175,9 @@ def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions
     summary = specimen.summarize(packing, spec, info["height_m"] * 1e3)
     specimen.check_counts(summary)
     summary.update(compaction_steps=info["steps"], compaction_layers=info["layers"],
-                   final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6, engine_process_s=seconds,
+                   final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6,
+                   seating_stop=info["seating_stop"], seating_steps=info["seating_steps"],
+                   engine_process_s=seconds,
                    engine=profile.name, engine_version=profile.version, engine_threads=threads,
                    resumed_after_layer=resumed_after[0] if resumed_after else None)
     write_json_atomic(workdir / "specimen.json", summary)

@@ -48,6 +48,7 @@ CONTROLS = {
     "consolidation_max_steps": 60000,
     "min_strain_for_stop": 5e-4,   # no post-peak stop before this axial strain (noise at start)
     "seating_max_steps": 40000,
+    "seating_checkpoint_steps": 2000,   # seating steps between checkpoints (a multiple of servo_interval)
 }
 
 
@@ -80,7 +81,8 @@ class Yade:
                                            "relax_steps", "compaction_step_fraction",
                                            "compaction_max_steps", "compaction_dt_factor",
                                            "compaction_stiffness_factor",
-                                           "servo_gain", "servo_interval", "seating_max_steps")})
+                                           "servo_gain", "servo_interval", "seating_max_steps",
+                                           "seating_checkpoint_steps")})
         return p
 
     def specimen_inputs(self, spec: SpecimenSpec, material: Material, options: ModelOptions,
@@ -97,7 +99,7 @@ class Yade:
         return ["packing.csv", "packing.json", "echo.json"]
 
     def checkpoint_files(self) -> list[str]:
-        return ["checkpoint.yade.gz", "checkpoint.json"]
+        return ["checkpoint.yade.gz"]   # the deck's own state is saved inside it
 
     def read_packing(self, workdir: Path) -> tuple[pd.DataFrame, dict]:
         """The compacted packing in mm, and the compaction record."""

@@ -22,7 +22,6 @@ if mode == "progress":
 if mode == "incomplete":
     sys.exit(0)
 if mode == "checkpoint":   # saves a layer checkpoint, then crashes
-    for name in ("checkpoint.json", "checkpoint.yade.gz"):
-        with open(name, "w") as out:
-            out.write("layer 1 of the new attempt")
+    with open("checkpoint.yade.gz", "w") as out:
+        out.write("layer 1 of the new attempt")
     sys.exit(1)

@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 
 from rfca import outputs, report, runner, specimen
+from rfca.engines import yade
 from rfca.runspec import RunSpec
 from rfca.workspace import read_status
 from tests.conftest import requires_yade
@@ -103,14 +104,15 @@ def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, 
 
     with pytest.raises(Interrupted):
         runner.prepare_specimen(SPEC, out, progress=interrupt)
-    assert read_status(out) is None and (out / "checkpoint.json").exists()
+    assert read_status(out)["reason"].startswith("Interrupted")
+    assert (out / "checkpoint.yade.gz").exists()
     records = []
     summary = runner.prepare_specimen(SPEC, out, progress=records.append)
     assert records[0]["stage"] == "resumed" and records[0]["layer"] >= 1
-    assert [r["layer"] for r in records[1:]] == list(range(records[0]["layer"] + 1,
-                                                            SPEC.n_layers + 1))
+    assert [r["layer"] for r in records if r["stage"] == "compaction"] == list(
+        range(records[0]["layer"] + 1, SPEC.n_layers + 1))
     assert read_status(out)["status"] == "done"
-    assert not (out / "checkpoint.json").exists()   # a finished specimen carries no checkpoint
+    assert not (out / "checkpoint.yade.gz").exists()   # a finished specimen carries no checkpoint
     # the same specimen as built in one go, up to round-off growing after the reload
     whole = json.loads((runs["uct"] / "specimen" / "specimen.json").read_text())
     assert summary["resumed_after_layer"] == records[0]["layer"]   # provenance is recorded
@@ -120,14 +122,36 @@ def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, 
     assert report.specimen_figure(out, SPEC.fine_fraction).read_bytes()[:4] == b"\x89PNG"
 
 
+def test_an_interrupted_seating_resumes_from_its_last_checkpoint(runs, tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    out = tmp_path / "specimen"
+
+    def stop_while_seating(record):
+        if record.get("stage") == "seating":
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        runner.prepare_specimen(SPEC, out, progress=stop_while_seating)
+    records = []
+    summary = runner.prepare_specimen(SPEC, out, progress=records.append)
+    chunk = yade.CONTROLS["seating_checkpoint_steps"]
+    assert records[0] == {**records[0], "stage": "resumed", "layer": SPEC.n_layers,
+                          "seating_steps": chunk}   # no layer compacted twice
+    assert all(r["stage"] == "seating" and r["steps"] > chunk for r in records[1:])
+    whole = json.loads((runs["uct"] / "specimen" / "specimen.json").read_text())
+    assert whole["seating_stop"] == summary["seating_stop"] == "stress_cap"
+    assert summary["seating_steps"] == pytest.approx(whole["seating_steps"], rel=0.2)
+    assert summary["porosity"] == pytest.approx(whole["porosity"], abs=0.005)
+
+
 def test_an_interrupted_run_resumes_its_specimen_and_finishes(runs, tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
     out = tmp_path / "uct"
 
     with pytest.raises(Interrupted):
         runner.run(RUNS["uct"], out, progress=interrupt)
-    assert read_status(out)["reason"] == "interrupted"
-    assert (out / "specimen" / "checkpoint.json").exists()   # the compacted layers are kept
+    assert read_status(out)["reason"].startswith("Interrupted")
+    assert (out / "specimen" / "checkpoint.yade.gz").exists()   # the compacted layers are kept
     records = []
     result = runner.run(RUNS["uct"], out, progress=records.append)
     assert records[0]["stage"] == "resumed" and read_status(out)["status"] == "done"

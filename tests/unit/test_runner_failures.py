@@ -208,7 +208,7 @@ def test_an_attempt_interrupted_before_its_checkpoint_copy_keeps_the_old_checkpo
     with pytest.raises(KeyboardInterrupt):
         runner.prepare_specimen(spec, out, engine=engine)
     assert [p for p in tmp_path.iterdir()] == [old]   # the new attempt was discarded
-    assert (old / "checkpoint.json").read_text() == "layer 3 of the old attempt"
+    assert (old / "checkpoint.yade.gz").read_text() == "layer 3 of the old attempt"
 
 
 def test_an_attempt_that_saved_a_newer_checkpoint_replaces_the_older_one(tmp_path):
@@ -217,7 +217,7 @@ def test_an_attempt_that_saved_a_newer_checkpoint_replaces_the_older_one(tmp_pat
     with pytest.raises(EngineFailed, match="exited with code 1"):
         runner.prepare_specimen(spec, out, engine=engine)
     assert not old.exists() and read_status(out)["status"] == "failed"
-    assert (out / "checkpoint.json").read_text() == "layer 1 of the new attempt"
+    assert (out / "checkpoint.yade.gz").read_text() == "layer 1 of the new attempt"
 
 
 def test_a_finished_specimen_is_returned_and_one_of_other_inputs_refused(tmp_path):
@@ -248,3 +248,25 @@ def test_errors_survive_the_trip_to_another_process():
                                                                 "last line")
     bad = pickle.loads(pickle.dumps(InputError("sigma3_MPa", -1, "[0, 0.8] MPa", "c.toml")))
     assert str(bad) == str(InputError("sigma3_MPa", -1, "[0, 0.8] MPa", "c.toml"))
+
+
+def test_build_progress_names_layers_and_seating_with_estimates(monkeypatch, capsys):
+    from rfca import cli
+    clock = iter([0.0, 600.0, 1500.0, 2100.0, 2400.0, 3000.0])   # seconds
+    monkeypatch.setattr(cli.time, "monotonic", lambda: next(clock))
+    show = cli._layer_progress()
+    show({"stage": "compaction", "layer": 1, "layers": 2})
+    show({"stage": "compaction", "layer": 2, "layers": 2})
+    seat = {"stage": "seating", "max_steps": 40000, "wall_stress_Pa": 8e4, "seating_stress_Pa": 5e4}
+    show({**seat, "steps": 4000})
+    show({"stage": "resumed", "layer": 2, "layers": 2, "seating_steps": 4000})
+    show({**seat, "steps": 8000})
+    lines = capsys.readouterr().err.splitlines()
+    # layer 2 costs twice layer 1 (twice the discs): 10 min for layer 1, 20 min left
+    assert lines[0] == "layer 1/2 compacted, 10.0 min elapsed, about 20.0 min left to the last layer"
+    assert lines[1].startswith("layer 2/2 compacted, 25.0 min elapsed; seating the packing next")
+    # 4,000 steps in 10 min: 36,000 steps left take at most 90 min
+    assert lines[2] == ("seating: 4000 steps, wall stress 0.080 MPa (it stops at rest at 0.050 MPa, "
+                        "or after 40000 steps: at most 90.0 min left)")
+    assert lines[3] == "resumed from an earlier attempt after layer 2/2 and 4000 seating steps"
+    assert lines[4].endswith("at most 80.0 min left)")   # rate since the resume: 4,000 in 10 min

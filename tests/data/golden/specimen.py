@@ -26,6 +26,7 @@ P = {
     'rolling_resistance': False,
     'rolling_stiffness': 0.25,
     'rolling_strength': 0.1,
+    'seating_checkpoint_steps': 2000,
     'seating_max_steps': 40000,
     'seating_stress_Pa': 50000.0,
     'servo_gain': 0.5,
@@ -122,6 +123,12 @@ def servo_velocity(force_error, stiffness, interval, max_step):
     return max(-v_max, min(v_max, v))
 
 
+def progress(record):
+    """A progress record for rfca, which reads the log while the engine runs."""
+    print('RFCA_PROGRESS ' + json.dumps(record))
+    sys.stdout.flush()
+
+
 def check_finite(*values):
     if not all(math.isfinite(v) for v in values):
         print('RFCA_NAN at iteration %d' % O.iter)
@@ -139,22 +146,22 @@ def disc_ids():
 # below it reaches the target porosity, or the wall stress reaches the compaction cap. Contacts are
 # frictionless, unbonded and softer (compaction_stiffness_factor) while compacting, so the packing
 # can densify in few steps; the true stiffness is restored before the packing is seated.
-# After each layer the whole simulation is saved (checkpoint.yade.gz, with the deck's own state in
-# checkpoint.json); a rerun in the same directory resumes after the last saved layer.
+# After each layer, and every seating_checkpoint_steps of the seating, the whole simulation is
+# saved with the deck's own state in one file (checkpoint.yade.gz, the state in its O.tags); a
+# rerun in the same directory resumes from there.
 import os
 W = P['width_m']
 loose = read_csv('loose.csv')
 layers = sorted({int(row['layer']) for row in loose})
-CHECKPOINT, CHECKPOINT_STATE = 'checkpoint.yade.gz', 'checkpoint.json'
+CHECKPOINT, STATE_TAG = 'checkpoint.yade.gz', 'rfca_checkpoint'
 
 
 def save_checkpoint(state):
-    """Save the simulation and ``state`` atomically: a kill mid-save leaves the last checkpoint."""
+    """Save the simulation with ``state`` inside it, atomically: a kill mid-save leaves the last
+    checkpoint whole, and the state can never belong to another save than the simulation."""
+    O.tags[STATE_TAG] = json.dumps(state)
     O.save('tmp-' + CHECKPOINT)
     os.replace('tmp-' + CHECKPOINT, CHECKPOINT)
-    with open('tmp-' + CHECKPOINT_STATE, 'w') as f:
-        json.dump(state, f)
-    os.replace('tmp-' + CHECKPOINT_STATE, CHECKPOINT_STATE)
 
 
 def scale_stiffness(factor):
@@ -180,27 +187,33 @@ def mass_scaling(dt, target_dt):
     stepper.timeStepUpdateInterval = 1   # scaled masses must follow every new contact
 
 
-if os.path.exists(CHECKPOINT_STATE):
-    O.load(CHECKPOINT)   # bodies, contacts, materials (still soft) and labelled engines
-    with open(CHECKPOINT_STATE) as f:
-        saved = json.load(f)
+if os.path.exists(CHECKPOINT):
+    O.load(CHECKPOINT)   # bodies, contacts, materials (as soft or stiff as saved), labelled engines
+    saved = json.loads(O.tags[STATE_TAG])
     materials = {FINE: saved['materials'][0], COARSE: saved['materials'][1]}
     top = saved['top']
     mass_scaling(saved['dt'], saved['target_dt'])   # not all of it is kept by O.save
     solid_area, layer_log = saved['solid_area'], saved['layer_log']
-    print('RFCA_PROGRESS ' + json.dumps({'stage': 'resumed', 'layer': len(layer_log),
-                                         'layers': len(layers), 'iter': O.iter}))
+    seating_steps = saved['seating_steps']
+    progress({'stage': 'resumed', 'layer': len(layer_log), 'layers': len(layers),
+              'seating_steps': seating_steps, 'iter': O.iter})
 else:
     materials, wall_material = make_materials(0.0, False)
     tall = 4.0 * P['max_fill_height_m'] * len(layers)
-    bottom = add_wall((0.5 * W, -WALL_HALF, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF), wall_material)
+    add_wall((0.5 * W, -WALL_HALF, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF), wall_material)
     top = add_wall((0.5 * W, 0.0, 0), (0.5 * W + 2 * WALL_HALF, WALL_HALF, WALL_HALF), wall_material)
-    left = add_wall((-WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
-    right = add_wall((W + WALL_HALF, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
+    for x in (-WALL_HALF, W + WALL_HALF):   # the side walls
+        add_wall((x, 0.5 * tall, 0), (WALL_HALF, 0.5 * tall, WALL_HALF), wall_material)
     install_engines()
     # The wall's steps needed scale with stiffness / stress: a softer packing yields in fewer steps.
     scale_stiffness(P['compaction_stiffness_factor'])
-    solid_area, layer_log = 0.0, []
+    solid_area, layer_log, seating_steps = 0.0, [], None
+
+
+def checkpoint():
+    save_checkpoint({'layer_log': layer_log, 'solid_area': solid_area, 'top': top, 'dt': O.dt,
+                     'target_dt': stepper.targetDt, 'materials': [materials[FINE], materials[COARSE]],
+                     'seating_steps': seating_steps})
 
 
 def top_face():
@@ -266,18 +279,29 @@ for layer in layers[len(layer_log):]:
     relax(P['relax_steps'])
     layer_log.append({'layer': layer, 'target_height_m': target, 'reached_height_m': top_face(),
                       'stop': reason, 'wall_stress_Pa': top_stress(), 'iter': O.iter})
-    save_checkpoint({'layer_log': layer_log, 'solid_area': solid_area, 'top': top, 'dt': O.dt,
-                     'target_dt': stepper.targetDt, 'materials': [materials[FINE], materials[COARSE]]})
-    print('RFCA_PROGRESS ' + json.dumps({'stage': 'compaction', 'layer': len(layer_log),
-                                         'layers': len(layers), 'iter': O.iter}))
-    sys.stdout.flush()
+    checkpoint()
+    progress({'stage': 'compaction', 'layer': len(layer_log), 'layers': len(layers), 'iter': O.iter})
 
 # Seat the packing at a small stress so that every disc belongs to the contact network: a packing
 # looser than its jamming point would otherwise float apart and could not be bonded. The true
 # stiffness is restored first, so the packing springs back from the soft stage's overlaps.
+# It runs in chunks with a checkpoint after each: the same steps as in one go, but a paper-size
+# seating (hours) resumes where it was stopped.
 seating = P['seating_stress_Pa']
-scale_stiffness(1.0 / P['compaction_stiffness_factor'])
-compact(seating, 0.0, P['seating_max_steps'])
+if seating_steps is None:   # not resumed mid-seating: the saved stiffness is still the soft one
+    scale_stiffness(1.0 / P['compaction_stiffness_factor'])
+    seating_steps = 0
+seating_stop = 'step_cap'
+while seating_steps < P['seating_max_steps']:
+    chunk = min(P['seating_checkpoint_steps'], P['seating_max_steps'] - seating_steps)
+    start = O.iter
+    seating_stop = compact(seating, 0.0, chunk)
+    seating_steps += O.iter - start
+    if seating_stop != 'step_cap' or seating_steps >= P['seating_max_steps']:
+        break
+    checkpoint()
+    progress({'stage': 'seating', 'steps': seating_steps, 'max_steps': P['seating_max_steps'],
+              'wall_stress_Pa': top_stress(), 'seating_stress_Pa': seating, 'iter': O.iter})
 O.bodies[top].state.vel = Vector3(0, 0, 0)
 discs = disc_ids()
 escaped = [i for i in discs if not (0.0 <= O.bodies[i].state.pos[0] <= W
@@ -292,12 +316,13 @@ write_csv('packing.csv', ['id', 'class', 'x_m', 'y_m', 'r_m'],
 with open('packing.json', 'w') as f:
     # width and height of the compaction box; the test decks place their platens at the discs' extent
     json.dump({'width_m': W, 'height_m': top_face(), 'steps': O.iter,
-               'wall_stress_Pa': top_stress(), 'seating_stress_Pa': seating, 'unbalanced_force': utils.unbalancedForce(),
+               'wall_stress_Pa': top_stress(), 'seating_stress_Pa': seating,
+               'seating_stop': seating_stop, 'seating_steps': seating_steps,
+               'unbalanced_force': utils.unbalancedForce(),
                'layers': layer_log, 'engine_version': version}, f, indent=1)
 with open('echo.json', 'w') as f:
     json.dump(P, f, indent=1, sort_keys=True)
-for name in (CHECKPOINT, CHECKPOINT_STATE):
-    if os.path.exists(name):
-        os.remove(name)   # the packing is written: the checkpoint has served
+if os.path.exists(CHECKPOINT):
+    os.remove(CHECKPOINT)   # the packing is written: the checkpoint has served
 print('RFCA_DECK_COMPLETE')
 

@@ -41,6 +41,7 @@ P = {
     'rolling_stiffness': 0.25,
     'rolling_strength': 0.1,
     'scan_every_records': 8,
+    'seating_checkpoint_steps': 2000,
     'seating_max_steps': 40000,
     'servo_gain': 0.5,
     'servo_interval': 2,
@@ -139,6 +140,12 @@ def servo_velocity(force_error, stiffness, interval, max_step):
     else:
         v = v_max if force_error > 0 else 0.0
     return max(-v_max, min(v_max, v))
+
+
+def progress(record):
+    """A progress record for rfca, which reads the log while the engine runs."""
+    print('RFCA_PROGRESS ' + json.dumps(record))
+    sys.stdout.flush()
 
 
 def check_finite(*values):
