@@ -25,11 +25,12 @@ from .errors import EngineFailed, InputError, ParseError
 from .materials import Material, ModelOptions
 from .runspec import RunSpec, deck_digest, state_hash
 from .specimen import SpecimenSpec
-from .workspace import (SPEC_FILE, check_unclaimed, checkpoint_time, end_attempt, mark_running,
-                        read_status, staging_dir, stopped_attempts, write_json_atomic,
-                        write_text_atomic)
+from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, check_unclaimed, checkpoint_time,
+                        end_attempt, mark_running, read_status, staging_dir, stopped_attempts,
+                        write_json_atomic, write_text_atomic)
 
 LOG_FILE = "engine.log"
+SPECIMEN_SUMMARY = "specimen.json"   # written once a specimen is finished and checked
 LOG_TAIL_LINES = 30
 PROGRESS_POLL_S = 2.0
 Progress = Callable[[dict], None]
@@ -147,17 +148,43 @@ def resume_checkpoint(workdir: Path, inputs: dict[str, str], names: list[str],
     return newest
 
 
+def specimen_progress(engine: Engine, sub: str = "") -> Callable[[Path], float]:
+    """How far the specimen (in ``sub``) of an attempt got: finished (inf), else the time its
+    newest checkpoint was saved (-inf without one)."""
+    names = engine.checkpoint_files()
+
+    def progress(attempt: Path) -> float:
+        d = attempt / sub
+        return math.inf if (d / SPECIMEN_SUMMARY).is_file() else checkpoint_time(d, names)
+    return progress
+
+
+def reuse_finished_specimen(workdir: Path, inputs: dict[str, str],
+                            previous: Sequence[Path]) -> dict | None:
+    """Copy a specimen an earlier attempt finished from exactly these inputs (a run whose test
+    stage then failed, say) into ``workdir``; returns its summary."""
+    for old in previous:
+        if (old / SPECIMEN_SUMMARY).is_file() and same_inputs(old, inputs):
+            shutil.copytree(old, workdir, dirs_exist_ok=True,
+                            ignore=shutil.ignore_patterns(RUNNING_FILE, STATUS_FILE, SPEC_FILE))
+            return json.loads((workdir / SPECIMEN_SUMMARY).read_text())
+    return None
+
+
 def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions, engine: Engine,
                    profile: EngineProfile, workdir: Path, timeout_s: float,
                    progress: Progress | None = None, previous: Sequence[Path] = (),
                    threads: int = 1) -> dict:
     """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json).
-    ``progress`` receives a record per compacted layer; the compaction resumes from the
-    checkpoint of an earlier attempt in ``previous`` that had the same inputs. More than one
+    ``progress`` receives the deck's progress records. An earlier attempt in ``previous`` with the
+    same inputs lends its finished specimen, else its newest checkpoint to resume from. More than one
     engine thread is faster on large specimens but not bit-reproducible (recorded)."""
     loose = specimen.loose_layers(spec)
     inputs = engine.specimen_inputs(spec, material, options, loose)
     write_inputs(workdir, inputs)
+    finished = reuse_finished_specimen(workdir, inputs, previous)
+    if finished is not None:
+        return finished
     resume_checkpoint(workdir, inputs, engine.checkpoint_files(), previous)
     resumed_after: list[int] = []   # the layer the deck says it resumed after, if it did
 
@@ -180,7 +207,7 @@ def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions
                    engine_process_s=seconds,
                    engine=profile.name, engine_version=profile.version, engine_threads=threads,
                    resumed_after_layer=resumed_after[0] if resumed_after else None)
-    write_json_atomic(workdir / "specimen.json", summary)
+    write_json_atomic(workdir / SPECIMEN_SUMMARY, summary)
     return summary
 
 
@@ -241,7 +268,7 @@ def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = 
         if not same_inputs(out, inputs):
             raise InputError("out", str(out), "a new directory or one holding this same specimen "
                              "(it holds a specimen built from other inputs)")
-        return json.loads((out / "specimen.json").read_text())
+        return json.loads((out / SPECIMEN_SUMMARY).read_text())
     profile = engine.profile()
     previous = stopped_attempts(out)   # they keep their layer checkpoints
     staging = staging_dir(out)
@@ -250,13 +277,13 @@ def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = 
         summary = build_specimen(spec, material, options, engine, profile, staging, timeout_s,
                                  progress, previous, threads)
     except BaseException as exc:
-        raise end_failed_attempt(staging, out, exc, {}, engine.checkpoint_files())
+        raise end_failed_attempt(staging, out, exc, {}, specimen_progress(engine))
     end_attempt(staging, out, {"status": "done"})
     return summary
 
 
 def end_failed_attempt(staging: Path, out: Path, exc: BaseException, record: dict,
-                       checkpoint_files: Sequence[str], checkpoint_dir: str = "") -> BaseException:
+                       progress: Callable[[Path], float]) -> BaseException:
     """Record why the attempt at ``out`` stopped and put it in place (workspace.end_attempt);
     returns the exception for the caller to raise, an engine or parse failure naming ``out``.
     An unforeseen error is recorded as what it was; Ctrl-C or a kill as 'interrupted'."""
@@ -268,8 +295,7 @@ def end_failed_attempt(staging: Path, out: Path, exc: BaseException, record: dic
         failure, raised = {"reason": "interrupted"}, exc
     else:
         failure, raised = {"reason": f"{type(exc).__name__}: {exc}"}, exc
-    end_attempt(staging, out, {"status": "failed", **failure, **record}, checkpoint_files,
-                checkpoint_dir)
+    end_attempt(staging, out, {"status": "failed", **failure, **record}, progress)
     if raised is not exc:
         raised.__cause__ = exc
     return raised
@@ -338,7 +364,6 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
     write_text_atomic(staging / SPEC_FILE, json.dumps(spec_record, indent=1, sort_keys=True) + "\n")
     mark_running(staging)
     started = time.time()
-    names = engine.checkpoint_files()
     try:
         if specimen_dir is not None:
             shutil.copytree(specimen_dir, staging / "specimen")
@@ -357,7 +382,7 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
         result["executed_by"] = {"host": socket.gethostname(), "pid": os.getpid()}
         write_json_atomic(staging / "result.json", result)
     except BaseException as exc:
-        raise end_failed_attempt(staging, out, exc, {"run_hash": run_spec.run_hash()}, names,
-                                 "specimen")
+        raise end_failed_attempt(staging, out, exc, {"run_hash": run_spec.run_hash()},
+                                 specimen_progress(engine, "specimen"))
     end_attempt(staging, out, {"status": "done", "run_hash": run_spec.run_hash()})
     return result

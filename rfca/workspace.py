@@ -8,7 +8,7 @@ import shutil
 import socket
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .errors import InputError
@@ -119,21 +119,17 @@ def checkpoint_time(directory: Path, names: Sequence[str]) -> float:
     return max(p.stat().st_mtime for p in paths)
 
 
-def end_attempt(staging: Path, final: Path, status: dict, checkpoint_files: Sequence[str] = (),
-                checkpoint_dir: str = "") -> None:
+def end_attempt(staging: Path, final: Path, status: dict,
+                progress: Callable[[Path], float] | None = None) -> None:
     """Record how the attempt in ``staging`` ended, move it into place at ``final`` and remove
-    what stopped attempts left beside it. An attempt that did not finish and holds an older
-    checkpoint (in ``checkpoint_dir``) than another stopped attempt, e.g. one interrupted before
-    it had copied or saved one, is discarded instead: no checkpoint a resume needs is lost."""
+    what stopped attempts left beside it. ``progress`` measures how far an attempt got: one that
+    did not finish and got less far than another stopped attempt (interrupted before it had
+    copied or saved a checkpoint, say) is discarded instead, so nothing a resume needs is lost."""
     write_json_atomic(staging / STATUS_FILE, status)
     (staging / RUNNING_FILE).unlink(missing_ok=True)
-
-    def saved(attempt: Path) -> float:
-        return checkpoint_time(attempt / checkpoint_dir, checkpoint_files)
-
-    if status.get("status") != "done" and any(saved(other) > saved(staging)
-                                             for other in stopped_attempts(final)
-                                             if other != staging):
+    if status.get("status") != "done" and progress is not None and any(
+            progress(other) > progress(staging) for other in stopped_attempts(final)
+            if other != staging):
         shutil.rmtree(staging, ignore_errors=True)
         return
     publish(staging, final)

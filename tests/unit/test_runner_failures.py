@@ -270,3 +270,19 @@ def test_build_progress_names_layers_and_seating_with_estimates(monkeypatch, cap
                         "or after 40000 steps: at most 90.0 min left)")
     assert lines[3] == "resumed from an earlier attempt after layer 2/2 and 4000 seating steps"
     assert lines[4].endswith("at most 80.0 min left)")   # rate since the resume: 4,000 in 10 min
+
+
+def test_a_specimen_finished_by_a_failed_run_is_reused_and_kept(tmp_path):
+    out, engine = tmp_path / "run", FakeYade("crash")
+    first = staging_dir(out)   # a killed attempt whose specimen was finished before its test
+    spec = tiny_run().specimen
+    runner.write_inputs(first / "specimen", engine.specimen_inputs(
+        spec, tiny_run().material, tiny_run().options, specimen.loose_layers(spec)))
+    write_json_atomic(first / "specimen" / "specimen.json", {"porosity": 0.17, "engine_process_s": 9.0})
+    with pytest.raises(EngineFailed, match="exited with code 1"):
+        runner.run(tiny_run(), out, engine=engine)
+    # the test deck ran (and crashed) on the finished specimen; the specimen deck never started
+    assert "fake engine starting crash" in (out / "engine.log").read_text()
+    assert not (out / "specimen" / "engine.log").exists()
+    assert json.loads((out / "specimen" / "specimen.json").read_text())["porosity"] == 0.17
+    assert not first.exists()   # the failed attempt, which holds the specimen, replaced it
