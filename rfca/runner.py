@@ -136,7 +136,7 @@ def same_inputs(directory: Path, inputs: dict[str, str]) -> bool:
 def resume_checkpoint(workdir: Path, inputs: dict[str, str], names: list[str],
                       previous: Sequence[Path]) -> Path | None:
     """Copy the newest checkpoint of the earlier attempts that ran exactly these inputs into
-    ``workdir``, so the deck resumes after its last saved layer; returns that attempt."""
+    ``workdir``, so the deck resumes from it; returns that attempt."""
     usable = [old for old in previous
               if checkpoint_time(old, names) > -math.inf and same_inputs(old, inputs)]
     if not usable:
