@@ -93,3 +93,11 @@ def test_a_packing_with_discs_lost_or_added_twice_is_refused():
     twice = pd.concat([packing, packing[packing["class"] == specimen.COARSE].head(2)])
     with pytest.raises(ParseError, match="holds .* coarse discs but .* were placed"):
         specimen.check_counts(specimen.summarize(twice, spec, 24.0))
+
+
+@pytest.mark.parametrize("name", ["dem_mohr_coulomb.csv", "dem_particle_counts.csv"])
+def test_reference_copies_equal_the_shared_transcription(name):
+    from tests.conftest import REFERENCE, SHARED_REFERENCE
+    if not (SHARED_REFERENCE / name).exists():
+        pytest.skip(f"{SHARED_REFERENCE} is not beside this checkout")
+    assert (REFERENCE / name).read_bytes() == (SHARED_REFERENCE / name).read_bytes()
