@@ -103,7 +103,7 @@ class Yade:
 
     def read_packing(self, workdir: Path) -> tuple[pd.DataFrame, dict]:
         """The compacted packing in mm, and the compaction record."""
-        df = _read_csv(workdir / "packing.csv")
+        df = _read_csv(workdir / "packing.csv", "packing")
         info = _read_json(workdir / "packing.json")
         packing = pd.DataFrame({"id": df["id"], "class": df["class"], "x_mm": df["x_m"] / MM,
                                 "y_mm": df["y_m"] / MM, "r_mm": df["r_m"] / MM})
@@ -147,11 +147,11 @@ class Yade:
 
     def read_outputs(self, workdir: Path) -> EngineOutputs:
         summary = _read_json(workdir / "summary.json")
-        contacts = {label: _read_csv(workdir / f"contacts_raw_{label}.csv")
+        contacts = {label: _read_csv(workdir / f"contacts_raw_{label}.csv", "contacts_raw")
                     for label in summary["snapshots"]}
-        return EngineOutputs(particles=_read_csv(workdir / "particles.csv"),
-                             curve=_read_csv(workdir / "curve_raw.csv"),
-                             breaks=_read_csv(workdir / "breaks_raw.csv"),
+        return EngineOutputs(particles=_read_csv(workdir / "particles.csv", "particles"),
+                             curve=_read_csv(workdir / "curve_raw.csv", "curve_raw"),
+                             breaks=_read_csv(workdir / "breaks_raw.csv", "breaks_raw"),
                              contacts=contacts, summary=summary)
 
     def _render(self, template: str, deck_name: str, title: str, params: dict) -> str:
@@ -202,13 +202,30 @@ def _profile() -> EngineProfile:
     return EngineProfile(name="yade", executable=exe, version=match.group(1))
 
 
-def _read_csv(path: Path) -> pd.DataFrame:
+# The columns the readers need from each table the decks write (their headers).
+OUTPUT_COLUMNS = {
+    "packing": ("id", "class", "x_m", "y_m", "r_m"),
+    "particles": ("id", "class", "x_m", "y_m", "r_m"),
+    "curve_raw": ("iter", "time_s", "axial_strain", "lateral_strain", "sigma_axial_Pa",
+                  "sigma_lateral_Pa", "unbalanced_force", "inertial_number"),
+    "breaks_raw": ("id1", "id2", "mode", "iter", "time_s", "axial_strain", "x_m", "y_m"),
+    "contacts_raw": ("id1", "id2", "r1_m", "r2_m", "x_m", "y_m", "fn_N", "bonded"),
+}
+
+
+def _read_csv(path: Path, table: str) -> pd.DataFrame:
+    """One of the decks' tables, with the columns OUTPUT_COLUMNS[table] checked."""
     if not path.exists():
         raise ParseError(f"{path} is missing: the deck did not write it")
     try:
-        return pd.read_csv(path)
+        df = pd.read_csv(path)
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         raise ParseError(f"{path} is malformed: {exc}") from exc
+    missing = [c for c in OUTPUT_COLUMNS[table] if c not in df.columns]
+    if missing:
+        raise ParseError(f"{path} lacks the columns {', '.join(missing)}: it was not written by "
+                         "this rfca's deck (rerun the run into a new directory)")
+    return df
 
 
 def _read_json(path: Path) -> dict:

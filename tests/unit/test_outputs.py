@@ -52,3 +52,15 @@ def test_loading_branch_flips_sign_for_tension():
     curve = pd.DataFrame({"axial_strain": [0.0, -1e-4], "deviator_MPa": [0.0, -0.2]})
     strain, load = outputs.loading_branch(curve, "tension")
     assert list(strain) == [0.0, 1e-4] and list(load) == [0.0, 0.2]
+
+
+def test_an_engine_table_without_a_needed_column_is_a_parse_error(tmp_path):
+    import json
+    from rfca.engines.yade import OUTPUT_COLUMNS, Yade
+    for table in ("particles", "breaks_raw"):
+        pd.DataFrame(columns=OUTPUT_COLUMNS[table]).to_csv(tmp_path / f"{table}.csv", index=False)
+    _raw_curve([10, 20]).drop(columns="sigma_lateral_Pa").to_csv(tmp_path / "curve_raw.csv",
+                                                                 index=False)
+    (tmp_path / "summary.json").write_text(json.dumps({"snapshots": []}))
+    with pytest.raises(ParseError, match="curve_raw.csv lacks the columns sigma_lateral_Pa"):
+        Yade().read_outputs(tmp_path)
