@@ -147,14 +147,18 @@ def modulus(table: pd.DataFrame, fit: dict | None):
 
 
 def peak_strength(table: pd.DataFrame):
-    """Fig. 9: peak strength (sigma1 at failure) against H at each sigma3."""
+    """Fig. 9: peak strength (sigma1 at failure) against H at each sigma3: every run a point, the
+    line through the mean over seeds, with their standard deviation as error bars."""
     fig, ax = plt.subplots(figsize=(6, 4.2))
     tri = table[table["test"] == "triaxial"]
     levels = sorted(tri["sigma3_MPa"].unique())
     for k, s3 in enumerate(levels):
-        sub = tri[tri["sigma3_MPa"] == s3].sort_values("fine_fraction")
-        ax.plot(sub["fine_fraction"], sub["peak_MPa"], "o-", color=_level_colour(k, len(levels)),
-                label=f"sigma3 = {s3:g} MPa")
+        sub = tri[tri["sigma3_MPa"] == s3]
+        colour = _level_colour(k, len(levels))
+        by_h = sub.groupby("fine_fraction")["peak_MPa"].agg(["mean", "std"])
+        ax.plot(sub["fine_fraction"], sub["peak_MPa"], "o", color=colour, ms=3, alpha=0.5)
+        ax.errorbar(by_h.index, by_h["mean"], yerr=by_h["std"].fillna(0.0), fmt="o-",
+                    color=colour, capsize=3, label=f"sigma3 = {s3:g} MPa")
     _finish(ax, "fine fraction H (-)", "peak strength sigma1 (MPa)", legend=True)
     fig.tight_layout()
     return fig

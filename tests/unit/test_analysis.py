@@ -260,3 +260,15 @@ def test_a_directory_that_is_no_campaign_is_named_as_such(tmp_path):
         results.read_plan(tmp_path)
     with pytest.raises(InputError, match="campaign directory.*no results.csv or campaign.toml"):
         report.build(tmp_path)
+
+
+def test_peak_strength_figure_draws_the_mean_over_seeds_not_a_zigzag_through_them():
+    from rfca import report
+    table = pd.DataFrame({"test": "triaxial", "sigma3_MPa": 0.4,
+                          "fine_fraction": [0.3, 0.3, 0.3, 0.7, 0.7, 0.7],
+                          "peak_MPa": [2.7, 3.0, 3.3, 2.8, 3.2, 3.3]})
+    fig = report.figures.peak_strength(table)
+    lines = [ln for ln in fig.axes[0].get_lines() if ln.get_linestyle() == "-"]
+    assert len(lines) == 1                                   # one line per sigma3 level
+    assert list(lines[0].get_xdata()) == [0.3, 0.7]
+    assert lines[0].get_ydata() == pytest.approx([3.0, 3.1])  # the means over seeds
