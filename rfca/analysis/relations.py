@@ -7,6 +7,7 @@ standard errors and AICc, and says when a simpler registered form for the same q
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -139,8 +140,11 @@ def _least_squares(form: Form, X, y) -> tuple[np.ndarray, np.ndarray, float]:
         best = min(grid, key=lambda hb: _fixed_breakpoint_sse(form, X, y, idx, hb, guess)[0])
         guess = _fixed_breakpoint_sse(form, X, y, idx, best, guess)[1]
     try:
-        popt, pcov = optimize.curve_fit(lambda x, *p: form.func(x, *p), X, y, p0=guess,
-                                        maxfev=20000)
+        with warnings.catch_warnings():
+            # an inestimable covariance comes back as inf, and study._trusted withholds that fit
+            warnings.simplefilter("ignore", optimize.OptimizeWarning)
+            popt, pcov = optimize.curve_fit(lambda x, *p: form.func(x, *p), X, y, p0=guess,
+                                            maxfev=20000)
     except RuntimeError as exc:
         raise UntrustedFit(f"{form.name}: the least-squares fit did not converge ({exc})") from exc
     sse = float(np.sum((y - form.func(X, *popt)) ** 2))

@@ -1,11 +1,13 @@
 import json
 import math
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import optimize
 
 from rfca import cli
 from rfca.analysis import contacts, cracks, mohr_coulomb, relations, study
@@ -217,7 +219,8 @@ def test_a_fit_whose_uncertainties_cannot_be_estimated_withholds_numbers():
     # E known only at sigma3 = 0: Eq. 4's sigma3 terms are not determined by the data
     df = _table5_results()
     df.loc[df.sigma3_MPa > 0, "E_MPa"] = np.nan
-    with pytest.warns(Warning):   # scipy: covariance of the parameters could not be estimated
+    with warnings.catch_warnings():   # said in the fit's own words, not as scipy's warning
+        warnings.simplefilter("error", optimize.OptimizeWarning)
         fits = study.fit_results(df)
     assert fits["relations"]["E_MPa"] == {
         "error": "untrusted fit: parameter uncertainties cannot be estimated",
