@@ -23,7 +23,6 @@ probability that a new evaluation meets every tolerance, noise included.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import shutil
@@ -42,11 +41,11 @@ from .engines import get_engine
 from .errors import EngineFailed, InputError
 from .executor import RunPool
 from .runspec import TESTS, RunSpec
-from .workspace import without_nan, write_json_atomic, write_text_atomic
+from .workspace import claim_directory, without_nan, write_json_atomic, write_text_atomic
 
 DEFAULT_TOLERANCE = 0.03
 BOUND_FACTOR = 4.0            # default bounds: the base value divided and multiplied by this
-INPUTS_FILE, RESULT_FILE, TOML_FILE = "inputs.json", "calibration.json", "calibrated.toml"
+RESULT_FILE, TOML_FILE = "calibration.json", "calibrated.toml"
 MIN_DISTANCE = 0.02           # a proposal this close (unit cube) to an evaluated point is skipped
 # which parameters the default set holds for each kind of target (docs/methods.md)
 DEFAULT_PARAMETERS = {"E": ("bond_modulus_MPa",), "peak": ("bond_tensile_strength_MPa",),
@@ -395,20 +394,8 @@ class Calibration:
 
     def check_inputs(self) -> None:
         """Write DIR/inputs.json, or check that a rerun has the same inputs."""
-        identity = without_nan(json.loads(json.dumps(self.problem.identity())))
-        digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
-        path = self.out / INPUTS_FILE
-        if path.exists():
-            old = json.loads(path.read_text())
-            if old.get("digest") != digest:
-                raise InputError("out", str(self.out), "a new directory or one holding this same "
-                                 "calibration (it holds one with other measured data, base "
-                                 "campaign, parameters, seeds or tolerances)")
-        elif self.out.exists() and any(self.out.iterdir()):
-            raise InputError("out", str(self.out), "a new or empty directory, or one written by "
-                             "'rfca calibrate' with these inputs")
-        self.out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(path, {"digest": digest, "rfca_version": __version__, **identity})
+        claim_directory(self.out, self.problem.identity(), "calibrate", "measured data, base "
+                        "campaign, parameters, seeds or tolerances")
 
     def record(self, index: int) -> Path:
         return self.evaluations / f"{index:03d}.json"

@@ -5,6 +5,7 @@ diagnosis fits). How each reaches the YADE deck: docs/mapping.md, "Effects".
 from __future__ import annotations
 
 import json
+import math
 import textwrap
 from dataclasses import asdict, dataclass, replace
 from typing import Iterable
@@ -26,7 +27,9 @@ class Effect:
     off: float
     plausible: tuple[float, float]
     unit: str
-    scale: str = "linear"             # how a fit samples the knob: "linear" or "log"
+    probe: float = 1.0                # the value a diagnosis screens the effect at
+    scale: str = "linear"             # the fit's coordinate: value - off, log(value / off), or
+                                      # 1 / value ("inverse": a modulus whose scatter fades as it grows)
     switch: str | None = None         # a boolean key that is true exactly when the knob is not off
     tests: tuple[str, ...] = TESTS
     caveat: str = ""                  # a known limit of how the deck realizes it
@@ -65,6 +68,26 @@ class Effect:
             return self.off
         return float(getattr(options, self.key))
 
+    def strength(self, value: float) -> float:
+        """The effect's strength on its scale: 0 when off, growing with the effect (a diagnosis
+        fits the effect as a multiple of the probe's strength)."""
+        if value == self.off:
+            return 0.0
+        if self.scale == "log":
+            return math.log(value / self.off)
+        return 1.0 / value if self.scale == "inverse" else value - self.off
+
+    def at_strength(self, s: float) -> float:
+        """The knob value of strength ``s`` (the inverse of ``strength``); an inverse-scale knob
+        beyond its allowed range is the off value (no scatter left to speak of)."""
+        if s == 0:
+            return self.off
+        if self.scale == "log":
+            return self.off * math.exp(s)
+        if self.scale == "inverse":
+            return self.off if s <= 1.0 / self.allowed[1] else 1.0 / s
+        return self.off + s
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d.update(keys=list(self.keys), plausible=list(self.plausible), allowed=list(self.allowed),
@@ -78,34 +101,34 @@ EFFECTS: tuple[Effect, ...] = (
            "Friction between the specimen and the loading platens and lateral walls confines the "
            "specimen's ends and raises its apparent strength (no effect in direct tension, "
            "whose grips hold the discs).",
-           "platen_friction_deg", 0.0, (0.0, 25.0), "deg", tests=("uct", "triaxial")),
+           "platen_friction_deg", 0.0, (0.0, 25.0), "deg", probe=15.0, tests=("uct", "triaxial")),
     Effect("rolling_resistance",
            "A moment at every disc contact, bonded or not, resists rolling as angular grains "
            "do; it is limited to rolling_strength * R * Fn.",
-           "rolling_strength", 0.0, (0.02, 0.5), "", scale="log", switch="rolling_resistance"),
+           "rolling_strength", 0.0, (0.02, 0.5), "", probe=0.2, switch="rolling_resistance"),
     Effect("fine_stiffness",
            "The fine class (fly ash) is stiffer or softer than the coarse quartz: the fine "
            "discs' moduli, and harmonically those of their bonds, are multiplied by this factor.",
-           "fine_stiffness_factor", 1.0, (0.5, 2.0), "", scale="log"),
+           "fine_stiffness_factor", 1.0, (0.5, 2.0), "", probe=2.0, scale="log"),
     Effect("binder_dilution",
            "A fixed binder mass spread over the grain surface: bond tensile strength and cohesion "
            f"scale with (S_ref / S(H))^n, S the disc perimeter per solid area of the specimen, "
            f"S_ref that of the same profile at H = {H_REF}.",
-           "binder_dilution_exponent", 0.0, (0.0, 1.5), ""),
+           "binder_dilution_exponent", 0.0, (0.0, 1.5), "", probe=1.0),
     Effect("bond_strength_scatter",
            "Bond strengths (tensile and cohesion together) are drawn per bond from a Weibull law "
            "of this modulus with the nominal mean, a weakest-link scatter of the cement bridges "
            "(0 = all equal; the scatter fades as the modulus grows).",
-           "bond_strength_weibull_modulus", 0.0, (2.0, 20.0), "", scale="log"),
+           "bond_strength_weibull_modulus", 0.0, (2.0, 20.0), "", probe=4.0, scale="inverse"),
     Effect("fine_bond_strength",
            "The tensile strength and cohesion of bonds touching a fine disc (types II and III) "
            "are multiplied by this factor: binder bridges on fly ash differ from those on quartz.",
-           "fine_bond_strength_factor", 1.0, (0.5, 2.0), "", scale="log"),
+           "fine_bond_strength_factor", 1.0, (0.5, 2.0), "", probe=0.5, scale="log"),
     Effect("density_by_H",
            f"Specimen porosity = the packing's porosity + slope * (H - {H_REF}), set by an affine "
            "compression or expansion before bonding: denser or looser mixes as H grows (the lab "
            "density rises from 2.188 to 2.277 g/cm3 from H = 0.1 to 0.5).",
-           "porosity_slope_per_H", 0.0, (-0.1, 0.1), "per unit H",
+           "porosity_slope_per_H", 0.0, (-0.1, 0.1), "per unit H", probe=0.1,
            caveat="Denser than the compacted packing means overlaps, which the bonds take "
                   "stress-free but which push the discs apart again once a bond breaks in "
                   "tension (its pair returns as a fresh contact): a denser tiny specimen fails "

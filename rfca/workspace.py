@@ -48,6 +48,25 @@ def without_nan(value):
     return value
 
 
+def claim_directory(out: Path, identity: dict, command: str, what: str) -> None:
+    """Make ``out`` the directory of one job (a calibration, a diagnosis) whose inputs are
+    ``identity``: write out/inputs.json, or check that a rerun (a resume) has the same inputs."""
+    import hashlib
+    identity = without_nan(json.loads(json.dumps(identity)))
+    digest = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
+    path = out / "inputs.json"
+    if path.exists():
+        if json.loads(path.read_text()).get("digest") != digest:
+            raise InputError("out", str(out), f"a new directory or one holding this same 'rfca {command}' "
+                             f"(it holds one with other {what})")
+    elif out.exists() and any(out.iterdir()):
+        raise InputError("out", str(out), f"a new or empty directory, or one written by "
+                         f"'rfca {command}' with these inputs")
+    out.mkdir(parents=True, exist_ok=True)
+    from . import __version__
+    write_json_atomic(path, {"digest": digest, "rfca_version": __version__, **identity})
+
+
 def read_status(run_dir: Path) -> dict | None:
     """The run's status record, or None when there is none (never run, or killed mid-run)."""
     try:

@@ -133,7 +133,7 @@ def test_a_directory_holding_another_calibration_is_refused(tmp_path, base, monk
     calibrate.Calibration(calibrate.problem_from(f, base, None, None, 3, None),
                           tmp_path / "cal").run(budget=2, say=lambda _: None, validate=False)
     other = calibrate.problem_from(f, base, None, None, 2, None)
-    with pytest.raises(InputError, match="out.*this same calibration"):
+    with pytest.raises(InputError, match="out.*this same 'rfca calibrate'"):
         calibrate.Calibration(other, tmp_path / "cal").run(budget=2, say=lambda _: None, validate=False)
     (tmp_path / "foreign").mkdir()
     (tmp_path / "foreign" / "notes.txt").write_text("mine")

@@ -50,7 +50,8 @@ def test_every_effect_is_a_numeric_knob_whose_off_value_is_the_base_model(e):
     lo, hi = e.plausible
     a_lo, a_hi = e.allowed
     assert a_lo <= lo < hi <= a_hi
-    assert e.scale in ("linear", "log") and (e.scale == "linear" or lo > 0)
+    assert e.scale in ("linear", "log", "inverse") and (e.scale == "linear" or lo > 0)
+    assert lo <= e.probe <= hi and e.strength(e.probe) != 0 and e.strength(e.off) == 0
     assert e.tests and set(e.tests) <= {"uct", "triaxial", "tension"}
     assert e.physics.endswith(".") and e.unit is not None
     for value in (lo, 0.5 * (lo + hi), hi):   # the whole plausible range is accepted
@@ -58,6 +59,8 @@ def test_every_effect_is_a_numeric_knob_whose_off_value_is_the_base_model(e):
         assert e.value(options) == pytest.approx(value)
         if value != e.off:
             assert options != ModelOptions()
+        # the diagnosis' coordinate maps back to the value, and grows away from the off value
+        assert e.at_strength(e.strength(value)) == pytest.approx(value)
 
 
 @pytest.mark.parametrize("e", effects.EFFECTS, ids=lambda e: e.name)
