@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, measured, results
-from .campaign import Campaign, numeric_parameter, parse as parse_campaign
+from .campaign import Campaign, measured_campaign_toml, numeric_parameter, parse as parse_campaign
 from .engines import get_engine
 from .errors import EngineFailed, InputError
 from .executor import RunPool
@@ -362,26 +362,14 @@ def identifiability(problem: Problem, evaluated: list[dict], best: dict) -> dict
 
 def calibrated_toml(problem: Problem, values: dict[str, float], measured_name: str) -> str:
     """The base campaign with the calibrated values, at every measured condition and seed."""
-    import tomli_w
-    data = tomllib.loads(problem.base.source)
+    sections: dict[str, dict] = {}
     for name, value in values.items():
-        data.setdefault(numeric_parameter(name), {})[name] = value
-    c = data["campaign"]
-    conditions = problem.measured.conditions()
-    c["name"] = f"{problem.base.name}-calibrated"
-    c["tests"] = [t for t in TESTS if t in {x[0] for x in conditions}]
-    c["fine_fractions"] = sorted({x[1] for x in conditions})
-    if "triaxial" in c["tests"]:
-        c["sigma3_MPa"] = sorted({x[2] for x in conditions if x[0] == "triaxial"})
-    c["seeds"] = list(problem.seeds)
-    c["lab_data"] = measured_name
-    conv = problem.targets.conversion
-    if conv is not None:
-        c["lab_grain_densities_g_cm3"] = [conv.rho_fine_g_cm3, conv.rho_coarse_g_cm3]
+        sections.setdefault(numeric_parameter(name), {})[name] = value
     header = (f"# Calibrated by rfca {__version__} (rfca calibrate; calibration.json beside this "
               "file):\n# the base campaign with the calibrated values, run at every measured "
               "condition and seed.\n")
-    return header + tomli_w.dumps(data)
+    return measured_campaign_toml(problem.base, problem.measured, problem.seeds, sections,
+                                  f"{problem.base.name}-calibrated", measured_name, header)
 
 
 class Calibration:

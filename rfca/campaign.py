@@ -94,6 +94,31 @@ def numeric_parameter(name: str) -> str:
                      + ", ".join(allowed))
 
 
+def measured_campaign_toml(base: Campaign, data: "measured.Measured", seeds: tuple[int, ...],
+                           sections: dict[str, dict], name: str, measured_name: str,
+                           header: str) -> str:
+    """The TOML of ``base`` with ``sections``' keys set ({"material": {...}, "options": {...}}),
+    run at every condition of ``data`` on ``seeds``, with ``measured_name`` as its lab data (what
+    calibration and diagnosis write for `rfca campaign`)."""
+    import tomli_w
+    toml = tomllib.loads(base.source)
+    for section, values in sections.items():
+        toml.setdefault(section, {}).update(values)
+    c = toml["campaign"]
+    conditions = data.conditions()
+    c["name"] = name
+    c["tests"] = [t for t in TESTS if t in {x[0] for x in conditions}]
+    c["fine_fractions"] = sorted({x[1] for x in conditions})
+    if "triaxial" in c["tests"]:
+        c["sigma3_MPa"] = sorted({x[2] for x in conditions if x[0] == "triaxial"})
+    c["seeds"] = list(seeds)
+    c["lab_data"] = measured_name
+    if data.conversion is not None:
+        c["lab_grain_densities_g_cm3"] = [data.conversion.rho_fine_g_cm3,
+                                          data.conversion.rho_coarse_g_cm3]
+    return header + tomli_w.dumps(toml)
+
+
 def load(path: Path) -> Campaign:
     """Read and validate a campaign file as a whole, before any run starts."""
     path = Path(path)

@@ -150,6 +150,23 @@ def _calibrate(args: argparse.Namespace) -> int:
     return 0 if summary["converged"] else 1
 
 
+def _diagnose(args: argparse.Namespace) -> int:
+    from . import campaign as campaign_file, diagnose, measured, validate
+    base = campaign_file.load(Path(args.campaign))
+    conversion = (measured.Conversion(*args.grain_densities) if args.grain_densities
+                  else base.lab_conversion)
+    problem = diagnose.problem_from(Path(args.measured), base, args.effects, args.param,
+                                    args.seeds, conversion)
+    budget = (None if args.budget_runs is None
+              else validate.number("--budget-runs", args.budget_runs, 1, 10**6, integer=True))
+    summary = diagnose.Diagnosis(problem, Path(args.out), args.specimen_cache).run(
+        budget, scheduler=args.scheduler, workers=args.workers)
+    print(diagnose.summary_text(summary))
+    print(f"wrote {Path(args.out) / diagnose.RESULT_FILE}"
+          + (f", {diagnose.TOML_FILE}" if summary["named_effect"] else "") + ", diagnosis.png")
+    return 0
+
+
 def _status(args: argparse.Namespace) -> int:
     from . import results
     out = Path(args.dir)
@@ -267,6 +284,29 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     cal.add_argument("--workers", type=int, default=None, help="embedded cluster size")
     cal.set_defaults(func=_calibrate)
+
+    dia = sub.add_parser("diagnose", help="where the model and measurements disagree, which "
+                         "effect of the library the data support, and the held-out gap with it "
+                         "added (resumable: rerun the same command)")
+    dia.add_argument("--measured", required=True, help="measured data, either format of "
+                     "'rfca calibrate --measured'")
+    dia.add_argument("--campaign", required=True, help="the base campaign (e.g. calibrated.toml)")
+    dia.add_argument("--out", required=True, help="diagnosis directory (created or resumed)")
+    dia.add_argument("--effects", default=None, help="comma-separated effects to try (default: "
+                     "all of 'rfca effects')")
+    dia.add_argument("--param", action="append", default=None, metavar="NAME=LO:HI",
+                     help="a base parameter refitted with every effect (repeatable; default: "
+                     "those 'rfca calibrate' adjusts for the measured quantities)")
+    dia.add_argument("--seeds", type=int, default=4, help="replicate specimens per point (>= 2)")
+    dia.add_argument("--budget-runs", type=int, default=None, help="DEM runs at most; refused "
+                     "before any run if the diagnosis needs more")
+    dia.add_argument("--grain-densities", type=float, nargs=2, default=None,
+                     metavar=("FINE", "COARSE"), help="as for 'rfca calibrate'")
+    dia.add_argument("--specimen-cache", default=None, help="specimen cache shared with other "
+                     "jobs (default: OUT/specimens)")
+    dia.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    dia.add_argument("--workers", type=int, default=None, help="embedded cluster size")
+    dia.set_defaults(func=_diagnose)
 
     st = sub.add_parser("status", help="done, failed (with the reason), running and pending runs")
     st.add_argument("dir")

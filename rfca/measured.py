@@ -217,26 +217,39 @@ def _simulated(results: pd.DataFrame, test: str, h: float, s3: float) -> tuple[p
     return sim, test
 
 
+def replicates(results: pd.DataFrame, measured: Measured) -> tuple[pd.DataFrame, list[str]]:
+    """The simulated value of every measured row, run by run: one row per measured row, one
+    column per seed (NaN where a run is missing or failed), and the simulated test of each row."""
+    rows, tests = [], []
+    for m in measured.table.itertuples(index=False):
+        sim, sim_test = _simulated(results, m.test, m.fine_fraction, m.sigma3_MPa)
+        values = pd.to_numeric(sim[m.quantity], errors="coerce") if len(sim) else pd.Series([])
+        seeds = sim["seed"] if "seed" in sim else range(len(sim))   # a table without seeds: by row
+        rows.append(dict(zip(seeds, values)) if len(sim) else {})
+        tests.append(sim_test)
+    return pd.DataFrame(rows, index=measured.table.index).sort_index(axis=1), tests
+
+
 def compare(results: pd.DataFrame, measured: Measured) -> pd.DataFrame:
     """Simulated against measured per (test, H, sigma3, quantity): the mean over the runs
     (replicate seeds), their standard deviation and count, the relative gap (%) and whether the
     gap stands out from the noise of both sides (Welch's t on the seed sd and the measured std)."""
     from scipy import stats
+    per_seed, sim_tests = replicates(results, measured)
     rows = []
-    for m in measured.table.itertuples(index=False):
-        sim, sim_test = _simulated(results, m.test, m.fine_fraction, m.sigma3_MPa)
-        values = pd.to_numeric(sim[m.quantity], errors="coerce").dropna() if len(sim) else []
+    for (i, m), sim_test in zip(measured.table.iterrows(), sim_tests):
+        values = per_seed.loc[i].dropna().to_numpy(float) if per_seed.shape[1] else []
         n = len(values)
         mean = float(np.mean(values)) if n else math.nan
         sd = float(np.std(values, ddof=1)) if n > 1 else math.nan
         gap = 100.0 * (mean / m.value - 1.0) if n and m.value != 0 else math.nan
         # the gap's standard error: the simulated mean's and the measurement's
-        se = math.sqrt((sd**2 / n if n > 1 else 0.0) + (m.std**2 if m.std == m.std else 0.0))
+        se = math.sqrt((sd**2 / n if n > 1 else 0.0) + (m["std"]**2 if m["std"] == m["std"] else 0.0))
         t = (mean - m.value) / se if n > 1 and se > 0 else math.nan
         p = float(2 * stats.t.sf(abs(t), n - 1)) if t == t else math.nan
         rows.append({"test": m.test, "fine_fraction": m.fine_fraction,
                      "H_measured": m.H_measured, "sigma3_MPa": m.sigma3_MPa,
-                     "quantity": m.quantity, "measured": m.value, "measured_std": m.std,
+                     "quantity": m.quantity, "measured": m.value, "measured_std": m["std"],
                      "sim_test": sim_test, "n_sim": n, "sim_mean": mean, "sim_sd": sd,
                      "gap_pct": gap, "gap_p_value": p})
     return pd.DataFrame(rows)

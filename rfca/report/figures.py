@@ -365,3 +365,48 @@ def design_windows(curves: dict[str, dict], feasible: list[list[float]] | None,
     _dedupe_legend(axes[0])
     fig.tight_layout()
     return fig
+
+
+def diagnosis(summary: dict):
+    """A diagnosis: the disagreement map (base campaign against measured, filled where the gap
+    stands out from the noise), the candidates' held-out score gain over the base refit, and the
+    held-out gaps of the base refit and of the named effect from real reruns."""
+    rows = pd.DataFrame(summary["disagreements"])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    ax = axes[0]
+    rows["series"] = [f"{t}{f' {s:g} MPa' if t == 'triaxial' else ''}: {q}"
+                      for t, s, q in zip(rows["test"], rows["sigma3_MPa"], rows["quantity"])]
+    for k, (series, g) in enumerate(rows.groupby("series", sort=False)):
+        g = g.sort_values("H_measured")
+        line, = ax.plot(g["H_measured"], g["gap_pct"], "-", lw=0.8, label=series)
+        sig = g["significant"].astype(bool)
+        ax.plot(g["H_measured"][sig], g["gap_pct"][sig], "o", color=line.get_color())
+        ax.plot(g["H_measured"][~sig], g["gap_pct"][~sig], "o", mfc="white",
+                color=line.get_color())
+    ax.axhline(0, color="0.5", lw=0.8)
+    _finish(ax, "fine fraction H, as measured (-)", "base campaign - measured (%); filled: "
+            "significant", legend=True)
+    ax = axes[1]
+    cands = summary["candidates"][1:]
+    names = [c["effect"] for c in cands][::-1]
+    gains = [c["score_gain"] for c in cands][::-1]
+    colours = ["#2ca02c" if c["significant"] else "0.7" for c in cands][::-1]
+    ax.barh(names, gains, color=colours)
+    ax.axvline(0, color="0.3", lw=0.8)
+    ax.set_xlabel("held-out score gain over the base refit (chi2; green: significant)")
+    ax = axes[2]
+    before = summary["base_refit"]["reruns"]["residual_pct"]
+    labels = [f"{t[:3]} {h:g} {q.split('_')[0]}" for t, h, q in
+              zip(rows["test"], rows["H_measured"], rows["quantity"])]
+    pos = np.arange(len(labels))
+    ax.bar(pos - 0.2, before, 0.4, color="0.6", label=f"base refit ({summary['gap_before']:.1f}% RMS)")
+    named = next((c for c in cands if c["effect"] == summary.get("named_effect")), None)
+    if named is not None:
+        ax.bar(pos + 0.2, named["reruns"]["residual_pct"], 0.4, color="#2ca02c",
+               label=f"with {named['effect']} ({summary['gap_after']:.1f}% RMS)")
+    ax.axhline(0, color="0.3", lw=0.8)
+    ax.set_xticks(pos, labels, rotation=90, fontsize=6)
+    _finish(ax, "", "held-out gap, real reruns (%)", legend=True)
+    fig.suptitle(f"diagnosis: {summary['verdict']} ({summary['runs']} DEM runs)", fontsize=9)
+    fig.tight_layout()
+    return fig

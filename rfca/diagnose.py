@@ -1,0 +1,572 @@
+"""`rfca diagnose`: where a model and the measurements disagree, which effect of the library
+(rfca.effects) the disagreement supports, and the gap once it is added, on conditions the fit did
+not see (docs/methods.md, "Diagnosis").
+
+The stages, all of their DEM runs through executor.RunPool (content-addressed in DIR/runs, the
+specimens built once in the shared cache, Dask): a rerun of the same command resumes, and every
+number follows from the runs, so a resumed diagnosis equals an uninterrupted one.
+
+    base      the base campaign at every measured condition on K seeds: the disagreement map
+    screen    one evaluation per base parameter (a step in its unit coordinate) and one per effect
+              (at its probe value, in the tests it acts in): the change of the log of every
+              simulated mean, and its noise from the paired seeds (common random numbers)
+    fit       on the linear surrogate they make, the base model refitted and each effect fitted
+              together with the base parameters, by weighted bounded least squares; each judged
+              on held-out conditions (leave one H out) with 2 per parameter added (AIC), and by
+              the likelihood ratio against the base refit, Bonferroni-corrected over the effects
+    confirm   real reruns of each fold's held-out conditions at the values fitted without them,
+              for the base refit (gap_before) and the best effect (gap_after); the effect is named
+              only if the reruns confirm its gain
+    final     with_effect.toml: the effect and the base parameters fitted on every condition, run
+              at every measured condition
+
+The noise of a simulated mean is the seed-to-seed scatter (pooled over H per test, sigma3 and
+quantity) over K; the measured std is the measurement's own uncertainty; the surrogate adds the
+noise of its sensitivities at the fitted point.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import __version__, measured, results
+from .calibrate import Parameter, default_parameters, parse_parameter
+from .campaign import Campaign, measured_campaign_toml, numeric_parameter
+from .effects import Effect, select
+from .engines import get_engine
+from .errors import InputError
+from .executor import RunPool
+from .runspec import RunSpec
+from .workspace import claim_directory, without_nan, write_json_atomic, write_text_atomic
+
+ALPHA = 0.05              # family-wise false-positive rate of naming an effect
+PENALTY = 2.0             # held-out chi-square added per fitted parameter (Akaike)
+SEPARATION_CHI2 = 4.0     # an effect fitting within this of the best cannot be told from it
+SIGNIFICANT_P = 0.05      # a disagreement row stands out from the noise below this p-value
+SCREEN_STEP = 0.15        # a base parameter's screening step in its unit coordinate
+RESULT_FILE, TOML_FILE = "diagnosis.json", "with_effect.toml"
+STAGES = ("base", "screen", "confirm", "final")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """What a diagnosis is: the base campaign, the measurements, the base parameters refitted
+    with every effect, the effects tried, the seeds, and the groups held out in turn."""
+
+    base: Campaign
+    data: measured.Measured
+    parameters: tuple[Parameter, ...]
+    effects: tuple[Effect, ...]
+    seeds: tuple[int, ...]
+
+    @property
+    def table(self) -> pd.DataFrame:
+        return self.data.table
+
+    def folds(self) -> list[np.ndarray]:
+        """Row masks of the held-out groups: one per measured H (one per condition when fewer
+        than 3 H are measured)."""
+        t = self.table
+        h = t["fine_fraction"].to_numpy()
+        if len(np.unique(h)) >= 3:
+            return [h == x for x in np.unique(h)]
+        keys = list(zip(t["test"], t["fine_fraction"], t["sigma3_MPa"]))
+        return [np.array([k == x for k in keys]) for x in sorted(set(keys))]
+
+    def base_values(self) -> dict[str, float]:
+        values = {**self.base.material.to_dict(), **self.base.options.to_dict()}
+        return {p.name: float(values[p.name]) for p in self.parameters}
+
+    def steps(self) -> np.ndarray:
+        """Each base parameter's screening step in its unit coordinate (downwards near the top)."""
+        u0 = [p.to_unit(v) for p, v in zip(self.parameters, self.base_values().values())]
+        return np.array([SCREEN_STEP if u + SCREEN_STEP <= 1 else -SCREEN_STEP for u in u0])
+
+    def campaign(self, point: dict) -> Campaign:
+        """The base campaign at a point: {"parameters": {...}, "effect": name or None,
+        "effect_value": value}."""
+        c = self.base.with_values(point["parameters"])
+        if point.get("effect"):
+            e = next(e for e in self.effects if e.name == point["effect"])
+            c = replace(c, options=e.options(point["effect_value"], c.options))
+        return c
+
+    def specs(self, point: dict, rows: np.ndarray | None = None,
+              tests: tuple[str, ...] | None = None) -> list[RunSpec]:
+        """The runs of a point at the conditions of ``rows`` (all), in ``tests`` (all), K seeds."""
+        t = self.table if rows is None else self.table[rows]
+        conditions = sorted({(a, b, c) for a, b, c in zip(t["test"], t["fine_fraction"],
+                                                          t["sigma3_MPa"])})
+        campaign = self.campaign(point)
+        version = get_engine(self.base.engine).profile().version
+        return [campaign.run_spec(test, h, s3, seed, version) for test, h, s3 in conditions
+                if tests is None or test in tests for seed in self.seeds]
+
+    def identity(self) -> dict:
+        return {"base_campaign": self.base.source, "measured": self.table.to_dict("list"),
+                "parameters": [[p.name, p.lo, p.hi] for p in self.parameters],
+                "effects": [e.name for e in self.effects], "seeds": list(self.seeds),
+                "conversion": self.data.provenance()["conversion"]}
+
+    def planned_runs(self) -> dict[str, int]:
+        """The DEM runs of every stage (at most: confirmation reruns the best effect only if
+        one stands out)."""
+        n = len(self.specs(self.base_point()))
+        screen = n * len(self.parameters) + sum(
+            len(self.specs(self.base_point(), tests=e.tests)) for e in self.effects)
+        return {"base": n, "screen": screen, "confirm": 2 * n, "final": n}
+
+    def base_point(self) -> dict:
+        return {"parameters": self.base_values(), "effect": None}
+
+
+@dataclass
+class Observation:
+    """One evaluated point: per measured row and seed, the log of the simulated value."""
+
+    point: dict
+    log_values: np.ndarray     # rows x seeds (NaN: not run there, or failed)
+    runs: list[str]
+
+    @property
+    def log_mean(self) -> np.ndarray:
+        """Log of the mean over seeds, per row."""
+        with np.errstate(invalid="ignore"):
+            return np.log(np.nanmean(np.exp(self.log_values), axis=1))
+
+
+def observe(problem: Problem, point: dict, out: Path, pool: RunPool, cache: Path,
+            rows: np.ndarray | None = None, tests: tuple[str, ...] | None = None) -> Observation:
+    """Run a point (at ``rows`` and ``tests``) and read its values at every measured row."""
+    specs = problem.specs(point, rows, tests)
+    pool.run(specs, out, cache, problem.base.retries, progress="bar")
+    table = results.results_table(out, specs)
+    per_seed, _ = measured.replicates(table, problem.data)
+    per_seed = per_seed.reindex(columns=list(problem.seeds))
+    values = per_seed.to_numpy(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        logs = np.where(values > 0, np.log(values), np.nan)
+    if rows is not None:
+        logs[~rows] = np.nan
+    return Observation(point, logs, [s.run_hash() for s in specs])
+
+
+@dataclass
+class Surrogate:
+    """log(simulated mean) = base + A x, x the base parameters' steps and the effects'
+    strengths (in multiples of the probe's); A from the screening evaluations, ``var_a`` the
+    variance of each of its entries (paired seeds), ``noise`` the variance of a row's residual
+    at the base point (the simulated mean's seed noise and the measurement's own)."""
+
+    base: np.ndarray          # rows
+    A: np.ndarray             # rows x columns
+    var_a: np.ndarray         # rows x columns
+    noise: np.ndarray         # rows
+    target: np.ndarray        # log of the measured values
+    columns: list[str]
+    bounds: tuple[np.ndarray, np.ndarray]
+
+    def bounds_of(self, col: int) -> tuple[float, float]:
+        return float(self.bounds[0][col]), float(self.bounds[1][col])
+
+    def variance(self, x: np.ndarray, cols: list[int]) -> np.ndarray:
+        return self.noise + (self.var_a[:, cols] * x**2).sum(axis=1)
+
+    def fit(self, cols: list[int], rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The bounded weighted least-squares fit of columns ``cols`` on ``rows``, weighted by
+        the noise at the base point and then again at the first fit's point; (x, covariance)."""
+        from scipy.optimize import lsq_linear
+        a, d = self.A[:, cols], self.target - self.base
+        lo, hi = self.bounds[0][cols], self.bounds[1][cols]
+        x = np.zeros(len(cols))
+        for _ in range(2):
+            w = 1.0 / np.sqrt(self.variance(x, cols))
+            x = lsq_linear(a[rows] * w[rows, None], d[rows] * w[rows], (lo, hi)).x
+        w = 1.0 / np.sqrt(self.variance(x, cols))
+        aw = a[rows] * w[rows, None]
+        cov = np.linalg.pinv(aw.T @ aw)
+        return x, cov
+
+    def residual(self, x: np.ndarray, cols: list[int]) -> np.ndarray:
+        """log(predicted) - log(measured), per row."""
+        return self.base + self.A[:, cols] @ x - self.target
+
+    def chi2(self, x: np.ndarray, cols: list[int], rows: np.ndarray) -> float:
+        r = self.residual(x, cols)
+        return float(np.sum(r[rows] ** 2 / self.variance(x, cols)[rows]))
+
+
+def pooled_seed_variance(problem: Problem, logs: np.ndarray) -> np.ndarray:
+    """Per row, the seed-to-seed variance of the log value, pooled over the rows of the same
+    test, sigma3 and quantity (a 4-seed sd alone is itself too noisy to weigh with)."""
+    t = problem.table
+    var = np.nanvar(logs, axis=1, ddof=1)
+    out = np.full(len(t), np.nan)
+    for _, idx in t.groupby(["test", "sigma3_MPa", "quantity"]).indices.items():
+        ok = [i for i in idx if np.isfinite(var[i])]
+        if ok:
+            out[idx] = np.mean(var[ok])
+    return out
+
+
+def build_surrogate(problem: Problem, base: Observation, params: list[Observation],
+                    effects: list[Observation]) -> Surrogate:
+    k = len(problem.seeds)
+    t = problem.table
+    seed_var = pooled_seed_variance(problem, base.log_values)
+    meas_rel = (t["std"] / t["value"]).fillna(0.0).to_numpy()
+    noise = seed_var / k + meas_rel**2
+    columns, a, var_a = [], [], []
+    for obs, name in zip(params + effects, [p.name for p in problem.parameters]
+                         + [e.name for e in problem.effects]):
+        diff = obs.log_values - base.log_values          # paired by seed
+        ran = np.isfinite(obs.log_values).any(axis=1)    # rows the effect acts in were run
+        col = np.where(ran, np.log(np.nanmean(np.exp(obs.log_values), axis=1)) - base.log_mean, 0.0)
+        var = np.where(ran, pooled_seed_variance(problem, diff) / k, 0.0)
+        columns.append(name)
+        a.append(col)
+        var_a.append(np.nan_to_num(var))
+    steps = problem.steps()
+    u0 = np.array([p.to_unit(v) for p, v in zip(problem.parameters, problem.base_values().values())])
+    lo = [min(-u / s, (1 - u) / s) for u, s in zip(u0, steps)]
+    hi = [max(-u / s, (1 - u) / s) for u, s in zip(u0, steps)]
+    for e in problem.effects:
+        s = [e.strength(v) / e.strength(e.probe) for v in e.plausible] + [0.0]
+        lo.append(min(s))
+        hi.append(max(s))
+    return Surrogate(base.log_mean, np.column_stack(a), np.column_stack(var_a), noise,
+                     np.log(t["value"].to_numpy(float)), columns, (np.array(lo), np.array(hi)))
+
+
+def point_of(problem: Problem, x: np.ndarray, effect: Effect | None) -> dict:
+    """The parameter values (4 significant digits: stable run identities) of a fitted x."""
+    steps = problem.steps()
+    values = {}
+    for p, v, s, xi in zip(problem.parameters, problem.base_values().values(), steps, x):
+        values[p.name] = float(f"{p.from_unit(p.to_unit(v) + s * xi):.4g}")
+    point = {"parameters": values, "effect": effect.name if effect else None}
+    if effect is not None:
+        point["effect_value"] = float(f"{effect.at_strength(x[-1] * effect.strength(effect.probe)):.4g}")
+    return point
+
+
+def gap_pct(residual: np.ndarray) -> float:
+    """RMS relative gap (%) of log residuals."""
+    r = residual[np.isfinite(residual)]
+    return float(100 * np.sqrt(np.mean(np.expm1(r) ** 2))) if len(r) else math.nan
+
+
+def candidates(problem: Problem, s: Surrogate) -> list[dict]:
+    """The base refit and every effect on the surrogate: all-condition fit, held-out score and
+    evidence, best first (the base refit is the first entry's reference)."""
+    from scipy import stats
+    n_par = len(problem.parameters)
+    everything = np.ones(len(problem.table), bool)
+    folds = problem.folds()
+    out = []
+    for j, e in enumerate([None, *problem.effects]):
+        cols = list(range(n_par)) + ([n_par + j - 1] if e else [])
+        x, cov = s.fit(cols, everything)
+        held = np.full(len(problem.table), np.nan)
+        cv_chi2 = 0.0
+        fold_points = []
+        for mask in folds:
+            xk, _ = s.fit(cols, ~mask)
+            held[mask] = s.residual(xk, cols)[mask]
+            cv_chi2 += s.chi2(xk, cols, mask)
+            fold_points.append(point_of(problem, xk, e))
+        entry = {"effect": e.name if e else None, "point": point_of(problem, x, e),
+                 "chi2": s.chi2(x, cols, everything), "cv_chi2": cv_chi2,
+                 "score": cv_chi2 + PENALTY * len(cols),
+                 "held_out_gap_pct": gap_pct(held), "fold_points": fold_points,
+                 "n_parameters": len(cols)}
+        if e is not None:
+            sd = math.sqrt(max(cov[-1, -1], 0.0))
+            s_probe = e.strength(e.probe)
+            ends = [float(np.clip(x[-1] + z * sd, *s.bounds_of(cols[-1]))) for z in (-1.96, 1.96)]
+            vals = sorted(e.at_strength(t * s_probe) for t in ends)
+            entry.update(value=entry["point"]["effect_value"], interval_95=vals, unit=e.unit,
+                         strength=float(x[-1]), strength_sd=sd)
+        out.append(entry)
+    base = out[0]
+    for c in out[1:]:
+        lr = max(base["chi2"] - c["chi2"], 0.0)
+        p = float(stats.chi2.sf(lr, 1))
+        c.update(likelihood_ratio=lr, p_value=p,
+                 p_value_corrected=min(1.0, p * len(problem.effects)),
+                 score_gain=base["score"] - c["score"])
+        c["significant"] = bool(c["p_value_corrected"] < ALPHA and c["score_gain"] > 0)
+    return [base] + sorted(out[1:], key=lambda c: c["score"])
+
+
+def signature_cosines(problem: Problem, s: Surrogate, named: str) -> dict[str, float]:
+    """|cos| between each effect's whitened sensitivity column and the named one's, both with
+    the base parameters' columns projected out: 1 means the data cannot tell them apart."""
+    n_par = len(problem.parameters)
+    w = 1.0 / np.sqrt(s.noise)
+    base = s.A[:, :n_par] * w[:, None]
+    q, _ = np.linalg.qr(base)
+
+    def residual(j: int) -> np.ndarray:
+        col = s.A[:, n_par + j] * w
+        return col - q @ (q.T @ col)
+
+    ref = residual([e.name for e in problem.effects].index(named))
+    out = {}
+    for j, e in enumerate(problem.effects):
+        v = residual(j)
+        denom = np.linalg.norm(v) * np.linalg.norm(ref)
+        out[e.name] = float(abs(v @ ref) / denom) if denom > 0 else 0.0
+    return out
+
+
+def disagreements(problem: Problem, base_table: pd.DataFrame, s: Surrogate,
+                  refit: dict) -> tuple[list[dict], list[dict]]:
+    """Every measured row against the base campaign (noise of both sides), with the gap the
+    refitted base parameters leave (surrogate); and the patterns of the gap over H and sigma3."""
+    from scipy import stats
+    compare = measured.compare(base_table, problem.data)
+    cols = list(range(len(problem.parameters)))
+    x = np.array([Parameter.to_unit(p, refit["parameters"][p.name]) - p.to_unit(v)
+                  for p, v in zip(problem.parameters, problem.base_values().values())])
+    left = s.residual(x / problem.steps(), cols)
+    rows = []
+    for (_, c), r in zip(compare.iterrows(), left):
+        significant = bool(c["gap_p_value"] < SIGNIFICANT_P)
+        rows.append({**c.to_dict(), "significant": significant,
+                     "direction": ("simulation high" if c["gap_pct"] > 0 else "simulation low")
+                     if significant else "within noise",
+                     "refit_gap_pct": float(100 * math.expm1(r))})
+    frame = pd.DataFrame(rows)
+    patterns = []
+    for over, by in (("fine_fraction", ["test", "sigma3_MPa", "quantity"]),
+                     ("sigma3_MPa", ["test", "fine_fraction", "quantity"])):
+        for key, g in frame.groupby(by):
+            g = g.dropna(subset=["gap_pct"])
+            if g[over].nunique() < 3:
+                continue
+            for column in ("gap_pct", "refit_gap_pct"):
+                fit = stats.linregress(g[over], g[column])
+                patterns.append({**dict(zip(by, key)), "over": over, "of": column,
+                                 "slope_pct_per_unit": float(fit.slope),
+                                 "p_value": float(fit.pvalue), "mean_pct": float(g[column].mean())})
+    return rows, patterns
+
+
+class Diagnosis:
+    """A diagnosis directory: its inputs, its runs, diagnosis.json, with_effect.toml, figures."""
+
+    def __init__(self, problem: Problem, out: Path, specimen_cache: Path | None = None) -> None:
+        self.problem, self.out = problem, Path(out).resolve()
+        self.cache = Path(specimen_cache).resolve() if specimen_cache else self.out / "specimens"
+
+    def run(self, budget_runs: int | None = None, scheduler: str | None = None,
+            workers: int | None = None, say=None) -> dict:
+        say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+        p = self.problem
+        plan = p.planned_runs()
+        total = sum(plan.values())
+        if budget_runs is not None and budget_runs < total:
+            raise InputError("--budget-runs", budget_runs, f"at least {total} DEM runs for this "
+                             f"diagnosis ({', '.join(f'{k} {v}' for k, v in plan.items())}); try "
+                             "fewer --effects or --seeds")
+        claim_directory(self.out, p.identity(), "diagnose", "measured data, base campaign, "
+                        "parameters, effects or seeds")
+        shutil.copyfile(p.data.source, self.out / "measured.csv")
+        started, runs = time.time(), set()
+
+        def stage(k: int, text: str) -> None:
+            done = len(runs)
+            eta = "" if not done else (f", about {(time.time() - started) / done * (total - done) / 60:.0f}"
+                                       " min left at most")
+            say(f"stage {k}/{len(STAGES)} {STAGES[k - 1]}: {text} ({done} of at most {total} "
+                f"runs done{eta})")
+
+        with RunPool(scheduler, workers) as pool:
+            def obs(point, rows=None, tests=None):
+                o = observe(p, point, self.out, pool, self.cache, rows, tests)
+                runs.update(o.runs)
+                return o
+
+            stage(1, f"the base campaign at {len(p.table)} measured rows, {len(p.seeds)} seeds")
+            base = obs(p.base_point())
+            results.write_plan(self.out, p.specs(p.base_point()), p.base.source)
+            base_table = results.write_tables(self.out, p.specs(p.base_point()))
+            stage(2, f"{len(p.parameters)} base parameters and {len(p.effects)} effects")
+            params = []
+            for par, step in zip(p.parameters, p.steps()):
+                values = dict(p.base_values())
+                values[par.name] = par.from_unit(par.to_unit(values[par.name]) + step)
+                params.append(obs({"parameters": values, "effect": None}))
+            effects = [obs({"parameters": p.base_values(), "effect": e.name,
+                            "effect_value": e.probe}, tests=e.tests) for e in p.effects]
+            surrogate = build_surrogate(p, base, params, effects)
+            ranked = candidates(p, surrogate)
+            refit, best = ranked[0], next((c for c in ranked[1:] if c["significant"]), None)
+            stage(3, "held-out reruns of the base refit" + (f" and of {best['effect']}"
+                                                          if best else ""))
+            confirmed = {m["effect"]: self.held_out(m, obs, base) for m in [refit] + ([best] if best else [])}
+            summary = self.verdict(ranked, best, confirmed, surrogate)
+            summary["disagreements"], summary["patterns"] = disagreements(p, base_table,
+                                                                         surrogate, refit)
+            if summary["named_effect"]:
+                stage(4, f"{TOML_FILE} at every measured condition")
+                named = next(c for c in ranked if c["effect"] == summary["named_effect"])
+                final = obs(named["point"])
+                write_text_atomic(self.out / TOML_FILE, self.toml(named["point"]))
+                summary["with_effect"] = {
+                    "campaign": TOML_FILE, "point": named["point"],
+                    "comparison": measured.compare(
+                        results.results_table(self.out, p.specs(named["point"])), p.data)
+                    .to_dict("records"),
+                    "gap_pct": gap_pct(final.log_mean - surrogate.target)}
+        summary.update(runs=len(runs), planned_runs=plan, wall_s=time.time() - started,
+                       seeds=list(p.seeds), parameters=[q.name for q in p.parameters],
+                       effects=[e.name for e in p.effects], measured=p.data.provenance(),
+                       gap_base_pct=gap_pct(base.log_mean - surrogate.target),
+                       rfca_version=__version__)
+        summary = without_nan(summary)
+        write_json_atomic(self.out / RESULT_FILE, summary)
+        self.draw(summary)
+        return summary
+
+    def held_out(self, model: dict, obs, base: Observation) -> dict:
+        """Real reruns of each fold's conditions at the values fitted without them."""
+        p = self.problem
+        logs = np.full(len(p.table), np.nan)
+        runs = []
+        for mask, point in zip(p.folds(), model["fold_points"]):
+            o = obs(point, rows=mask)
+            logs[mask] = o.log_mean[mask]
+            runs += o.runs
+        target = np.log(p.table["value"].to_numpy(float))
+        seed_var = pooled_seed_variance(p, base.log_values) / len(p.seeds)
+        meas = ((p.table["std"] / p.table["value"]).fillna(0.0).to_numpy()) ** 2
+        r = logs - target
+        return {"held_out_gap_pct": gap_pct(r), "cv_chi2": float(np.nansum(r**2 / (seed_var + meas))),
+                "residual_pct": (100 * np.expm1(r)).tolist(), "runs": len(runs)}
+
+    def verdict(self, ranked: list[dict], best: dict | None, confirmed: dict,
+                s: Surrogate) -> dict:
+        p = self.problem
+        refit = confirmed[None]
+        out = {"candidates": ranked, "base_refit": {**ranked[0], "reruns": refit},
+               "named_effect": None, "not_separable_from": [],
+               "gap_before": refit["held_out_gap_pct"], "gap_after": None}
+        if best is None:
+            out["verdict"] = ("none: no effect improves the held-out fit significantly over the "
+                              f"base refit (Bonferroni-corrected p < {ALPHA} and a better score)")
+            return out
+        mine = confirmed[best["effect"]]
+        best["reruns"] = mine
+        gain = refit["cv_chi2"] - mine["cv_chi2"]
+        if gain <= PENALTY:
+            out["verdict"] = (f"none: {best['effect']} led on the surrogate but its held-out "
+                              f"reruns did not confirm it (held-out chi2 {mine['cv_chi2']:.1f} "
+                              f"against the base refit's {refit['cv_chi2']:.1f})")
+            out["unconfirmed"] = best["effect"]
+            return out
+        cosines = signature_cosines(p, s, best["effect"])
+        for c in ranked[1:]:
+            c["signature_cosine_with_best"] = cosines[c["effect"]]
+        twins = [c["effect"] for c in ranked[1:] if c is not best and c["significant"]
+                 and c["chi2"] - best["chi2"] < SEPARATION_CHI2]
+        out.update(named_effect=best["effect"], not_separable_from=twins,
+                   gap_after=mine["held_out_gap_pct"],
+                   gap_shrink=1 - mine["held_out_gap_pct"] / refit["held_out_gap_pct"])
+        out["verdict"] = (f"{best['effect']} = {best['value']:.4g} {best['unit']}".rstrip()
+                          + (f"; not separable from {', '.join(twins)} (the data fit them within "
+                             f"{SEPARATION_CHI2:g} chi2 units)" if twins else ""))
+        return out
+
+    def toml(self, point: dict) -> str:
+        p = self.problem
+        sections: dict[str, dict] = {}
+        for name, value in point["parameters"].items():
+            sections.setdefault(numeric_parameter(name), {})[name] = value
+        effect = next(e for e in p.effects if e.name == point["effect"])
+        sections.setdefault("options", {}).update(effect.override(point["effect_value"]))
+        header = (f"# Diagnosed by rfca {__version__} (rfca diagnose; diagnosis.json beside this "
+                  f"file):\n# the base campaign with {effect.name} and the base parameters fitted "
+                  "with it, run at every measured condition and seed.\n")
+        return measured_campaign_toml(p.base, p.data, p.seeds, sections,
+                                      f"{p.base.name}-{effect.name}", "measured.csv", header)
+
+    def draw(self, summary: dict) -> None:
+        from .report import figures
+        fig = figures.diagnosis(summary)
+        fig.savefig(self.out / "diagnosis.png", dpi=120)
+        figures.plt.close(fig)
+
+
+def problem_from(measured_path: Path, base: Campaign, effects: str | None, params: list[str] | None,
+                 seeds: int, conversion: measured.Conversion | None = None) -> Problem:
+    """Check every input of a diagnosis before any engine starts."""
+    from . import validate
+    seeds = validate.number("--seeds", seeds, 2, 50, integer=True)
+    data = measured.read(measured_path, conversion)
+    bad = data.table[data.table["value"] <= 0]
+    if len(bad):
+        r = bad.iloc[0]
+        raise InputError(f"measured {r['quantity']}", r["value"], "a positive value (a diagnosis "
+                         "compares relative gaps)", str(measured_path))
+    parameters = ([parse_parameter(text, base) for text in params] if params
+                  else default_parameters(base, data))
+    chosen = select(effects)
+    keys = {k for e in chosen for k in e.keys}
+    clash = [q.name for q in parameters if q.name in keys]
+    if clash:
+        raise InputError("--param", ", ".join(clash), "base parameters other than the keys of "
+                         "the effects tried")
+    problem = Problem(base, data, tuple(parameters), chosen, tuple(range(1, seeds + 1)))
+    folds = problem.folds()
+    if len(folds) < 3:
+        raise InputError("measured data", str(measured_path), "measurements at 3 or more H (or "
+                         "conditions): a diagnosis judges every model on conditions held out "
+                         "from its fit")
+    n_rows = len(data.table)
+    if n_rows - max(int(m.sum()) for m in folds) <= len(parameters) + 1:
+        raise InputError("measured data", f"{n_rows} rows", f"more rows than the {len(parameters)}"
+                         " base parameters and an effect, with any one H held out")
+    return problem
+
+
+def twin_measurements(campaign: Campaign, seeds: tuple[int, ...], quantities: tuple[str, ...],
+                      noise: float, noise_seed: int, out: Path, pool: RunPool,
+                      cache: Path) -> pd.DataFrame:
+    """Measured data made by rfca (twin experiments): ``campaign`` (its hidden effect in its
+    options) on ``seeds``, per condition the mean over seeds of every quantity times a
+    lognormal factor of relative sd ``noise``, in the long format; std is the value's standard
+    uncertainty: the seed scatter over sqrt(K) and the added noise."""
+    campaign = replace(campaign, seeds=tuple(seeds))
+    specs = campaign.run_specs(get_engine(campaign.engine).profile().version)
+    pool.run(specs, out, cache, campaign.retries, progress="bar")
+    data = measured.from_results(results.results_table(out, specs), quantities)
+    rng = np.random.default_rng(noise_seed)
+    data["value"] = data["value"] * np.exp(noise * rng.standard_normal(len(data)))
+    data["std"] = np.sqrt(data["std"] ** 2 / len(seeds) + (noise * data["value"]) ** 2)
+    return data
+
+
+def summary_text(summary: dict) -> str:
+    """The diagnosis in a few lines."""
+    lines = [f"diagnosis: {summary['verdict']}"]
+    sig = [d for d in summary["disagreements"] if d["significant"]]
+    lines.append(f"  the base campaign: RMS gap {summary['gap_base_pct']:.1f}%, {len(sig)} of "
+                 f"{len(summary['disagreements'])} measured rows significantly off")
+    for c in summary["candidates"][1:]:
+        lines.append(f"  {c['effect']:22s} {c['value']:9.4g} {c['unit']:4s} held-out gap "
+                     f"{c['held_out_gap_pct']:5.1f}%  score gain {c['score_gain']:+7.1f}  "
+                     f"p (corrected) {c['p_value_corrected']:.3g}"
+                     + ("  significant" if c["significant"] else ""))
+    after = "-" if summary["gap_after"] is None else f"{summary['gap_after']:.1f}%"
+    lines.append(f"  held-out gap (real reruns): base refit {summary['gap_before']:.1f}%, with the "
+                 f"named effect {after}; {summary['runs']} DEM runs, {summary['wall_s'] / 60:.0f} min")
+    return "\n".join(lines)
