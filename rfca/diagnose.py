@@ -17,8 +17,9 @@ number follows from the runs, so a resumed diagnosis equals an uninterrupted one
     confirm   real reruns of each fold's held-out conditions at the values fitted without them,
               for the base refit (gap_before) and the best effect (gap_after); the effect is named
               only if the reruns confirm its gain
-    final     with_effect.toml: the effect and the base parameters fitted on every condition, run
-              at every measured condition
+
+with_effect.toml is then the base campaign with the named effect and the base parameters fitted
+on every condition (`rfca campaign` runs it).
 
 The noise of a simulated mean is the seed-to-seed scatter (pooled over H per test, sigma3 and
 quantity) over K; the measured std is the measurement's own uncertainty; the surrogate adds the
@@ -30,6 +31,7 @@ import math
 import shutil
 import sys
 import time
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -52,7 +54,7 @@ SEPARATION_CHI2 = 4.0     # an effect fitting within this of the best cannot be 
 SIGNIFICANT_P = 0.05      # a disagreement row stands out from the noise below this p-value
 SCREEN_STEP = 0.15        # a base parameter's screening step in its unit coordinate
 RESULT_FILE, TOML_FILE = "diagnosis.json", "with_effect.toml"
-STAGES = ("base", "screen", "confirm", "final")
+STAGES = ("base", "screen", "confirm")
 
 
 @dataclass(frozen=True)
@@ -121,7 +123,7 @@ class Problem:
         n = len(self.specs(self.base_point()))
         screen = n * len(self.parameters) + sum(
             len(self.specs(self.base_point(), tests=e.tests)) for e in self.effects)
-        return {"base": n, "screen": screen, "confirm": 2 * n, "final": n}
+        return {"base": n, "screen": screen, "confirm": 2 * n}
 
     def base_point(self) -> dict:
         return {"parameters": self.base_values(), "effect": None}
@@ -134,28 +136,40 @@ class Observation:
     point: dict
     log_values: np.ndarray     # rows x seeds (NaN: not run there, or failed)
     runs: list[str]
+    table: pd.DataFrame        # the runs' results table
 
     @property
     def log_mean(self) -> np.ndarray:
-        """Log of the mean over seeds, per row."""
-        with np.errstate(invalid="ignore"):
-            return np.log(np.nanmean(np.exp(self.log_values), axis=1))
+        """Log of the mean over seeds, per row (NaN where nothing ran)."""
+        return log_mean(self.log_values)
+
+
+def log_mean(logs: np.ndarray) -> np.ndarray:
+    """Log of the mean over the seeds (columns) of per-run log values."""
+    with warnings.catch_warnings():   # rows that were not run are all NaN: NaN is their answer
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.log(np.nanmean(np.exp(logs), axis=1))
+
+
+def run_specs(specs: list[RunSpec], out: Path, pool: RunPool, cache: Path,
+              retries: int) -> pd.DataFrame:
+    """The DEM: run what of ``specs`` is not done yet; their results table."""
+    pool.run(specs, out, cache, retries, progress="bar")
+    return results.results_table(out, specs)
 
 
 def observe(problem: Problem, point: dict, out: Path, pool: RunPool, cache: Path,
             rows: np.ndarray | None = None, tests: tuple[str, ...] | None = None) -> Observation:
     """Run a point (at ``rows`` and ``tests``) and read its values at every measured row."""
     specs = problem.specs(point, rows, tests)
-    pool.run(specs, out, cache, problem.base.retries, progress="bar")
-    table = results.results_table(out, specs)
+    table = run_specs(specs, out, pool, cache, problem.base.retries)
     per_seed, _ = measured.replicates(table, problem.data)
-    per_seed = per_seed.reindex(columns=list(problem.seeds))
-    values = per_seed.to_numpy(float)
+    values = per_seed.reindex(columns=list(problem.seeds)).to_numpy(float)
     with np.errstate(invalid="ignore", divide="ignore"):
         logs = np.where(values > 0, np.log(values), np.nan)
     if rows is not None:
         logs[~rows] = np.nan
-    return Observation(point, logs, [s.run_hash() for s in specs])
+    return Observation(point, logs, [s.run_hash() for s in specs], table)
 
 
 @dataclass
@@ -207,7 +221,9 @@ def pooled_seed_variance(problem: Problem, logs: np.ndarray) -> np.ndarray:
     """Per row, the seed-to-seed variance of the log value, pooled over the rows of the same
     test, sigma3 and quantity (a 4-seed sd alone is itself too noisy to weigh with)."""
     t = problem.table
-    var = np.nanvar(logs, axis=1, ddof=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        var = np.nanvar(logs, axis=1, ddof=1)
     out = np.full(len(t), np.nan)
     for _, idx in t.groupby(["test", "sigma3_MPa", "quantity"]).indices.items():
         ok = [i for i in idx if np.isfinite(var[i])]
@@ -228,7 +244,7 @@ def build_surrogate(problem: Problem, base: Observation, params: list[Observatio
                          + [e.name for e in problem.effects]):
         diff = obs.log_values - base.log_values          # paired by seed
         ran = np.isfinite(obs.log_values).any(axis=1)    # rows the effect acts in were run
-        col = np.where(ran, np.log(np.nanmean(np.exp(obs.log_values), axis=1)) - base.log_mean, 0.0)
+        col = np.where(ran, obs.log_mean - base.log_mean, 0.0)
         var = np.where(ran, pooled_seed_variance(problem, diff) / k, 0.0)
         columns.append(name)
         a.append(col)
@@ -252,8 +268,9 @@ def point_of(problem: Problem, x: np.ndarray, effect: Effect | None) -> dict:
     for p, v, s, xi in zip(problem.parameters, problem.base_values().values(), steps, x):
         values[p.name] = float(f"{p.from_unit(p.to_unit(v) + s * xi):.4g}")
     point = {"parameters": values, "effect": effect.name if effect else None}
-    if effect is not None:
-        point["effect_value"] = float(f"{effect.at_strength(x[-1] * effect.strength(effect.probe)):.4g}")
+    if effect is not None:   # a strength within 1e-6 of off is off (bounded fits stop near it)
+        t = x[-1] if abs(x[-1]) > 1e-6 else 0.0
+        point["effect_value"] = float(f"{effect.at_strength(t * effect.strength(effect.probe)):.4g}")
     return point
 
 
@@ -296,7 +313,9 @@ def candidates(problem: Problem, s: Surrogate) -> list[dict]:
                          strength=float(x[-1]), strength_sd=sd)
         out.append(entry)
     base = out[0]
+    absorbed = absorbed_by_base(problem, s)
     for c in out[1:]:
+        c["absorbed_by_base"] = absorbed[c["effect"]]
         lr = max(base["chi2"] - c["chi2"], 0.0)
         p = float(stats.chi2.sf(lr, 1))
         c.update(likelihood_ratio=lr, p_value=p,
@@ -306,24 +325,36 @@ def candidates(problem: Problem, s: Surrogate) -> list[dict]:
     return [base] + sorted(out[1:], key=lambda c: c["score"])
 
 
-def signature_cosines(problem: Problem, s: Surrogate, named: str) -> dict[str, float]:
-    """|cos| between each effect's whitened sensitivity column and the named one's, both with
-    the base parameters' columns projected out: 1 means the data cannot tell them apart."""
+def _whitened_residual_columns(problem: Problem, s: Surrogate) -> tuple[np.ndarray, np.ndarray]:
+    """Each effect's sensitivity column weighted by the noise, before and after projecting out
+    what the base parameters' columns can make (columns: effects)."""
     n_par = len(problem.parameters)
     w = 1.0 / np.sqrt(s.noise)
-    base = s.A[:, :n_par] * w[:, None]
-    q, _ = np.linalg.qr(base)
+    q, _ = np.linalg.qr(s.A[:, :n_par] * w[:, None])
+    cols = s.A[:, n_par:] * w[:, None]
+    return cols, cols - q @ (q.T @ cols)
 
-    def residual(j: int) -> np.ndarray:
-        col = s.A[:, n_par + j] * w
-        return col - q @ (q.T @ col)
 
-    ref = residual([e.name for e in problem.effects].index(named))
+def absorbed_by_base(problem: Problem, s: Surrogate) -> dict[str, float]:
+    """Per effect, the share (0-1) of its signature that a change of the base parameters makes as
+    well: near 1, these measurements cannot tell the effect from a recalibration."""
+    cols, left = _whitened_residual_columns(problem, s)
     out = {}
     for j, e in enumerate(problem.effects):
-        v = residual(j)
-        denom = np.linalg.norm(v) * np.linalg.norm(ref)
-        out[e.name] = float(abs(v @ ref) / denom) if denom > 0 else 0.0
+        total = float(cols[:, j] @ cols[:, j])
+        out[e.name] = 1.0 - float(left[:, j] @ left[:, j]) / total if total > 0 else 1.0
+    return out
+
+
+def signature_cosines(problem: Problem, s: Surrogate, named: str) -> dict[str, float]:
+    """|cos| between each effect's signature and the named one's, what the base parameters can
+    make projected out of both: 1 means the data cannot tell them apart."""
+    _, left = _whitened_residual_columns(problem, s)
+    ref = left[:, [e.name for e in problem.effects].index(named)]
+    out = {}
+    for j, e in enumerate(problem.effects):
+        denom = np.linalg.norm(left[:, j]) * np.linalg.norm(ref)
+        out[e.name] = float(abs(left[:, j] @ ref) / denom) if denom > 0 else 0.0
     return out
 
 
@@ -334,7 +365,7 @@ def disagreements(problem: Problem, base_table: pd.DataFrame, s: Surrogate,
     from scipy import stats
     compare = measured.compare(base_table, problem.data)
     cols = list(range(len(problem.parameters)))
-    x = np.array([Parameter.to_unit(p, refit["parameters"][p.name]) - p.to_unit(v)
+    x = np.array([p.to_unit(refit["point"]["parameters"][p.name]) - p.to_unit(v)
                   for p, v in zip(problem.parameters, problem.base_values().values())])
     left = s.residual(x / problem.steps(), cols)
     rows = []
@@ -379,8 +410,9 @@ class Diagnosis:
                              "fewer --effects or --seeds")
         claim_directory(self.out, p.identity(), "diagnose", "measured data, base campaign, "
                         "parameters, effects or seeds")
-        shutil.copyfile(p.data.source, self.out / "measured.csv")
-        started, runs = time.time(), set()
+        if Path(p.data.source).resolve() != self.out / "measured.csv":   # not a resume from it
+            shutil.copyfile(p.data.source, self.out / "measured.csv")
+        started, runs, planned = time.time(), set(), {}
 
         def stage(k: int, text: str) -> None:
             done = len(runs)
@@ -391,14 +423,15 @@ class Diagnosis:
 
         with RunPool(scheduler, workers) as pool:
             def obs(point, rows=None, tests=None):
+                # the plan holds every run so far: 'rfca status DIR' follows the diagnosis
+                planned.update((s.run_hash(), s) for s in p.specs(point, rows, tests))
+                results.write_plan(self.out, list(planned.values()), p.base.source)
                 o = observe(p, point, self.out, pool, self.cache, rows, tests)
                 runs.update(o.runs)
                 return o
 
             stage(1, f"the base campaign at {len(p.table)} measured rows, {len(p.seeds)} seeds")
             base = obs(p.base_point())
-            results.write_plan(self.out, p.specs(p.base_point()), p.base.source)
-            base_table = results.write_tables(self.out, p.specs(p.base_point()))
             stage(2, f"{len(p.parameters)} base parameters and {len(p.effects)} effects")
             params = []
             for par, step in zip(p.parameters, p.steps()):
@@ -414,19 +447,12 @@ class Diagnosis:
                                                           if best else ""))
             confirmed = {m["effect"]: self.held_out(m, obs, base) for m in [refit] + ([best] if best else [])}
             summary = self.verdict(ranked, best, confirmed, surrogate)
-            summary["disagreements"], summary["patterns"] = disagreements(p, base_table,
+            summary["disagreements"], summary["patterns"] = disagreements(p, base.table,
                                                                          surrogate, refit)
-            if summary["named_effect"]:
-                stage(4, f"{TOML_FILE} at every measured condition")
-                named = next(c for c in ranked if c["effect"] == summary["named_effect"])
-                final = obs(named["point"])
-                write_text_atomic(self.out / TOML_FILE, self.toml(named["point"]))
-                summary["with_effect"] = {
-                    "campaign": TOML_FILE, "point": named["point"],
-                    "comparison": measured.compare(
-                        results.results_table(self.out, p.specs(named["point"])), p.data)
-                    .to_dict("records"),
-                    "gap_pct": gap_pct(final.log_mean - surrogate.target)}
+        if summary["named_effect"]:
+            named = next(c for c in ranked if c["effect"] == summary["named_effect"])
+            write_text_atomic(self.out / TOML_FILE, self.toml(named["point"]))
+            summary["with_effect"] = {"campaign": TOML_FILE, "point": named["point"]}
         summary.update(runs=len(runs), planned_runs=plan, wall_s=time.time() - started,
                        seeds=list(p.seeds), parameters=[q.name for q in p.parameters],
                        effects=[e.name for e in p.effects], measured=p.data.provenance(),
@@ -435,6 +461,11 @@ class Diagnosis:
         summary = without_nan(summary)
         write_json_atomic(self.out / RESULT_FILE, summary)
         self.draw(summary)
+        # results.csv holds the base campaign's runs: 'rfca report DIR' shows them, the lab
+        # comparison and the diagnosis
+        from . import report
+        results.write_tables(self.out, p.specs(p.base_point()))
+        report.build(self.out, self.out / "measured.csv", p.data.conversion)
         return summary
 
     def held_out(self, model: dict, obs, base: Observation) -> dict:
@@ -547,8 +578,7 @@ def twin_measurements(campaign: Campaign, seeds: tuple[int, ...], quantities: tu
     uncertainty: the seed scatter over sqrt(K) and the added noise."""
     campaign = replace(campaign, seeds=tuple(seeds))
     specs = campaign.run_specs(get_engine(campaign.engine).profile().version)
-    pool.run(specs, out, cache, campaign.retries, progress="bar")
-    data = measured.from_results(results.results_table(out, specs), quantities)
+    data = measured.from_results(run_specs(specs, out, pool, cache, campaign.retries), quantities)
     rng = np.random.default_rng(noise_seed)
     data["value"] = data["value"] * np.exp(noise * rng.standard_normal(len(data)))
     data["std"] = np.sqrt(data["std"] ** 2 / len(seeds) + (noise * data["value"]) ** 2)

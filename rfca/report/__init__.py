@@ -74,6 +74,27 @@ def _table_block(df: pd.DataFrame, name: str, out: Path, caption: str, digits: i
     return {"name": name, "caption": caption, "html": html}
 
 
+def diagnosis_blocks(summary: dict, out: Path) -> tuple[list[dict], list[dict]]:
+    """The diagnosis section: its figure (disagreement map, candidate ranking, held-out gaps
+    before and after) and the candidates' table."""
+    fig = _figure_block(figures.diagnosis(summary), "diagnosis", out,
+                        f"Diagnosis: {summary['verdict']}. Left: the base campaign against the "
+                        "measurements. Middle: each effect's held-out score gain over the base "
+                        "refit. Right: held-out gaps from real reruns, before and after")
+    keys = ("effect", "value", "unit", "interval_95", "held_out_gap_pct", "score", "score_gain",
+            "likelihood_ratio", "p_value_corrected", "significant")
+    rows = pd.DataFrame([{k: c.get(k) for k in keys} for c in summary["candidates"]])
+    rows["effect"] = rows["effect"].fillna("(base refit)")
+    table = _table_block(rows, "diagnosis_candidates", out,
+                         f"Candidates, best first: held-out (leave one H out) gap and score "
+                         f"(chi2 + 2 per parameter), likelihood ratio against the base refit "
+                         f"and its Bonferroni-corrected p-value; held-out gap from real reruns: "
+                         f"{summary['gap_before']:.1f}% before"
+                         + (f", {summary['gap_after']:.1f}% after" if summary["gap_after"]
+                            is not None else ""))
+    return [fig], [table]
+
+
 def specimen_figure(specimen_dir: Path, fine_fraction: float, engine_name: str = "yade") -> Path:
     """Draw a built specimen (packing and layer porosity) into ``specimen_dir/specimen.png``."""
     packing, _ = get_engine(engine_name).read_packing(specimen_dir)
@@ -207,6 +228,9 @@ def build(campaign_dir: Path, lab_csv: Path | None = None,
                                           "their seed-to-seed standard deviation; gap_p_value "
                                           "tests the gap against the noise of both sides; RMS "
                                           "gap " + ", ".join(f"{q} {v:.1f}%" for q, v in rms.items())))
+    if (campaign_dir / "diagnosis.json").is_file():
+        figs[:0], tables[:0] = diagnosis_blocks(json.loads((campaign_dir / "diagnosis.json")
+                                                           .read_text()), out)
     scatter = study.replicate_scatter(table)
     if not scatter.empty:
         tables.append(_table_block(scatter, "replicate_scatter", out,

@@ -1,0 +1,169 @@
+"""Diagnosis without an engine: the whole workflow on an analytic stand-in for the DEM whose
+effects have known signatures and whose seeds scatter as tiny specimens do (12% per run, the
+same specimens at every point), so that naming, false positives and confounding can be counted
+over many trials; and inputs refused before any run."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rfca import campaign, diagnose, effects, measured
+from rfca.errors import InputError
+
+BASE = Path(__file__).resolve().parents[2] / "campaigns" / "diagnose_tiny.toml"
+SEED_SCATTER = 0.12      # relative, per run: a tiny specimen's
+CHAOS = 0.01             # what is not shared between two points on the same specimen
+
+
+def stand_in(spec, noise_trial: int = 0) -> dict[str, float]:
+    """peak_MPa and E_gauge_MPa of one run: power laws of the base parameters, each effect with
+    its own signature over test and H (binder dilution and fine bond strength alike, as in the
+    DEM), times the specimen's own scatter (a function of its seed)."""
+    m, o, t = spec.material, spec.options, spec.loading.test
+    h, seed = spec.specimen.fine_fraction, spec.specimen.seed
+    confined = t == "triaxial"
+    log_peak = (0.8 * math.log(m.bond_tensile_strength_MPa / 0.3)
+                + (0.3 * math.log(m.bond_cohesion_MPa / 1.5) if t != "tension" else 0.0)
+                + (0.02 * (m.friction_angle_deg - 30) if confined else 0.0)
+                - 0.05 * math.log(m.bond_modulus_MPa / 296.0) - 0.6 * (h - 0.3))
+    log_e = 0.9 * math.log((m.bond_modulus_MPa + 75.0) / 371.0) + 0.1 * h
+    if t != "tension":
+        log_peak += 0.012 * o.platen_friction_deg * (1.5 if t == "uct" else 0.7)
+    if o.rolling_resistance:
+        log_peak += (0.6 if confined else 0.2) * o.rolling_strength
+    log_e += 0.5 * h * math.log(o.fine_stiffness_factor)
+    log_peak -= o.binder_dilution_exponent * 0.9 * (h - 0.3)
+    if o.bond_strength_weibull_modulus:
+        log_peak -= 0.6 / o.bond_strength_weibull_modulus
+    log_peak += 1.3 * (h - 0.25) * math.log(o.fine_bond_strength_factor)
+    log_peak -= 4.0 * o.porosity_change(h) * (2.0 if t == "tension" else 1.0)
+    log_e -= 3.0 * o.porosity_change(h)
+    rng = np.random.default_rng([seed, int(1000 * h), len(t), int(10 * spec.loading.sigma3_MPa)])
+    shared = SEED_SCATTER * rng.standard_normal(2)
+    chaos = CHAOS * np.random.default_rng(int(spec.run_hash(), 16) % 2**32).standard_normal(2)
+    return {"peak_MPa": (1.0 if t == "uct" else 0.12 if t == "tension" else 2.4)
+            * math.exp(log_peak + shared[0] + chaos[0]),
+            "E_gauge_MPa": 350.0 * math.exp(log_e + shared[1] + chaos[1])}
+
+
+def fake_run_specs(specs, out, pool, cache, retries) -> pd.DataFrame:
+    return pd.DataFrame([{"test": s.loading.test, "fine_fraction": s.specimen.fine_fraction,
+                          "sigma3_MPa": s.loading.sigma3_MPa, "seed": s.specimen.seed,
+                          "status": "done", "run_hash": s.run_hash(), **stand_in(s)}
+                         for s in specs])
+
+
+@pytest.fixture(autouse=True)
+def no_engine(monkeypatch):
+    monkeypatch.setattr(diagnose, "run_specs", fake_run_specs)
+    monkeypatch.setattr(diagnose.Diagnosis, "draw", lambda self, summary: None)
+    monkeypatch.setattr("rfca.report.build", lambda *a, **k: None)
+
+
+@pytest.fixture(scope="module")
+def base() -> campaign.Campaign:
+    return campaign.load(BASE)
+
+
+def twin_file(tmp_path: Path, base, hidden: dict[str, float], trial: int) -> Path:
+    """Measured data from the stand-in with hidden effects, on other seeds than the diagnosis',
+    plus 3% measurement noise."""
+    from dataclasses import replace
+    options = base.options
+    for name, value in hidden.items():
+        options = effects.effect(name).options(value, options)
+    truth = replace(base, options=options)
+    seeds = tuple(range(100 + 10 * trial, 104 + 10 * trial))
+    data = diagnose.twin_measurements(truth, seeds, ("peak_MPa", "E_gauge_MPa"), 0.03, trial,
+                                      tmp_path, None, tmp_path)
+    path = tmp_path / f"twin-{trial}.csv"
+    data.to_csv(path, index=False)
+    return path
+
+
+def diagnose_twin(tmp_path, base, hidden, trial, effect_names=None) -> dict:
+    out = tmp_path / f"d{trial}"
+    out.mkdir()
+    problem = diagnose.problem_from(twin_file(out, base, hidden, trial), base, effect_names,
+                                    None, 4)
+    return diagnose.Diagnosis(problem, out / "diagnosis").run(say=lambda _: None)
+
+
+@pytest.mark.parametrize("hidden, value, tried", [
+    ("fine_stiffness", 1.8, None), ("density_by_H", 0.08, None),
+    ("fine_bond_strength", 0.6, "platen_friction,fine_stiffness,fine_bond_strength,density_by_H")])
+def test_a_hidden_effect_is_named_and_the_held_out_gap_shrinks(tmp_path, base, hidden, value,
+                                                               tried):
+    named = []
+    for trial in range(10):
+        s = diagnose_twin(tmp_path, base, {hidden: value}, trial, tried)
+        named.append(s["named_effect"])
+        if s["named_effect"] == hidden:
+            assert s["gap_after"] < s["gap_before"]
+            c = next(c for c in s["candidates"] if c["effect"] == hidden)
+            lo, hi = c["interval_95"]
+            assert lo <= c["value"] <= hi
+    assert named.count(hidden) >= 9, named
+
+
+def test_an_effect_the_base_parameters_mimic_is_not_named_and_is_said_to_be_absorbed(tmp_path,
+                                                                                     base):
+    # platen friction raises the uniaxial and triaxial peaks alike at every H: with one
+    # confining stress, the bond cohesion and friction angle make the same change
+    s = diagnose_twin(tmp_path, base, {"platen_friction": 15.0}, 0)
+    c = next(c for c in s["candidates"] if c["effect"] == "platen_friction")
+    assert c["absorbed_by_base"] > 0.9 and s["named_effect"] != "platen_friction"
+
+
+def test_no_effect_names_none_in_most_trials(tmp_path, base):
+    named = [diagnose_twin(tmp_path, base, {}, trial)["named_effect"] for trial in range(20)]
+    assert sum(n is not None for n in named) <= 1, named
+
+
+def test_binder_dilution_and_fine_bond_strength_are_not_separable(tmp_path, base):
+    s = diagnose_twin(tmp_path, base, {"fine_bond_strength": 0.6}, 0,
+                      "binder_dilution,fine_bond_strength,platen_friction")
+    assert {s["named_effect"], *s["not_separable_from"]} == {"binder_dilution",
+                                                             "fine_bond_strength"}
+    assert "not separable" in s["verdict"]
+
+
+def test_a_diagnosis_writes_its_record_and_a_campaign_with_the_effect(tmp_path, base):
+    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 1.8}, 3)
+    out = tmp_path / "d3" / "diagnosis"
+    for key in ("disagreements", "candidates", "named_effect", "not_separable_from",
+                "gap_before", "gap_after", "runs"):
+        assert key in s
+    assert s["runs"] <= sum(s["planned_runs"].values())
+    # the stiffer fines raise the modulus most at H = 0.5
+    worst = max(s["disagreements"], key=lambda d: abs(d["gap_pct"]) if d["quantity"] ==
+                "E_gauge_MPa" else 0)
+    assert worst["fine_fraction"] == 0.5 and worst["direction"] == "simulation low"
+    toml = campaign.load(out / "with_effect.toml")
+    assert toml.options.fine_stiffness_factor == pytest.approx(s["with_effect"]["point"]["effect_value"])
+    assert 1.3 <= toml.options.fine_stiffness_factor <= 2.0
+    assert toml.seeds == (1, 2, 3, 4) and set(toml.tests) == {"uct", "tension", "triaxial"}
+    again = diagnose.Diagnosis(diagnose.problem_from(out / "measured.csv", base, None, None, 4),
+                               out).run(say=lambda _: None)
+    assert {k: again[k] for k in ("named_effect", "gap_before", "gap_after")} == \
+        {k: s[k] for k in ("named_effect", "gap_before", "gap_after")}
+
+
+def test_bad_inputs_are_refused_before_any_run(tmp_path, base):
+    f = twin_file(tmp_path, base, {}, 0)
+    with pytest.raises(InputError, match="effect.*one of platen_friction"):
+        diagnose.problem_from(f, base, "platen_friction,magic", None, 4)
+    with pytest.raises(InputError, match="--seeds"):
+        diagnose.problem_from(f, base, None, None, 1)
+    one_h = tmp_path / "one_h.csv"
+    pd.read_csv(f).query("fine_fraction == 0.3 and test == 'uct'").to_csv(one_h, index=False)
+    with pytest.raises(InputError, match="3 or more H"):
+        diagnose.problem_from(one_h, base, None, None, 4)
+    problem = diagnose.problem_from(f, base, None, None, 4)
+    with pytest.raises(InputError, match="--budget-runs.*at least"):
+        diagnose.Diagnosis(problem, tmp_path / "d").run(budget_runs=10, say=lambda _: None)
+    assert not (tmp_path / "d").exists()
