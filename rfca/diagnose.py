@@ -7,9 +7,10 @@ specimens built once in the shared cache, Dask): a rerun of the same command res
 number follows from the runs, so a resumed diagnosis equals an uninterrupted one.
 
     base      the base campaign at every measured condition on K seeds: the disagreement map
-    screen    one evaluation per base parameter (a step in its unit coordinate) and one per effect
-              (at its probe value, in the tests it acts in): the change of the log of every
-              simulated mean, and its noise from the paired seeds (common random numbers)
+    screen    a step of each base parameter (in its unit coordinate) and each effect at its probe
+              value (in the tests it acts in), on half the seeds: the change of the log of every
+              simulated mean against the base point's runs on the same specimens (common random
+              numbers), and its noise from those pairs
     fit       on the linear surrogate they make, the base model refitted and each effect fitted
               together with the base parameters, by weighted bounded least squares; each judged
               on held-out conditions (leave one H out) with 2 per parameter added (AIC), and by
@@ -100,16 +101,24 @@ class Problem:
             c = replace(c, options=e.options(point["effect_value"], c.options))
         return c
 
+    @property
+    def screen_seeds(self) -> tuple[int, ...]:
+        """The seeds a screening step runs on: half of them (at least 2), paired with the base
+        point's runs on the same specimens."""
+        return self.seeds[:max(2, math.ceil(len(self.seeds) / 2))]
+
     def specs(self, point: dict, rows: np.ndarray | None = None,
-              tests: tuple[str, ...] | None = None) -> list[RunSpec]:
-        """The runs of a point at the conditions of ``rows`` (all), in ``tests`` (all), K seeds."""
+              tests: tuple[str, ...] | None = None,
+              seeds: tuple[int, ...] | None = None) -> list[RunSpec]:
+        """The runs of a point at the conditions of ``rows`` (all), in ``tests`` (all), on
+        ``seeds`` (all K)."""
         t = self.table if rows is None else self.table[rows]
         conditions = sorted({(a, b, c) for a, b, c in zip(t["test"], t["fine_fraction"],
                                                           t["sigma3_MPa"])})
         campaign = self.campaign(point)
         version = get_engine(self.base.engine).profile().version
         return [campaign.run_spec(test, h, s3, seed, version) for test, h, s3 in conditions
-                if tests is None or test in tests for seed in self.seeds]
+                if tests is None or test in tests for seed in (seeds or self.seeds)]
 
     def identity(self) -> dict:
         return {"base_campaign": self.base.source, "measured": self.table.to_dict("list"),
@@ -121,8 +130,9 @@ class Problem:
         """The DEM runs of every stage (at most: confirmation reruns the best effect only if
         one stands out)."""
         n = len(self.specs(self.base_point()))
-        screen = n * len(self.parameters) + sum(
-            len(self.specs(self.base_point(), tests=e.tests)) for e in self.effects)
+        b, few = self.base_point(), self.screen_seeds
+        screen = len(self.specs(b, seeds=few)) * len(self.parameters) + sum(
+            len(self.specs(b, tests=e.tests, seeds=few)) for e in self.effects)
         return {"base": n, "screen": screen, "confirm": 2 * n}
 
     def base_point(self) -> dict:
@@ -159,9 +169,11 @@ def run_specs(specs: list[RunSpec], out: Path, pool: RunPool, cache: Path,
 
 
 def observe(problem: Problem, point: dict, out: Path, pool: RunPool, cache: Path,
-            rows: np.ndarray | None = None, tests: tuple[str, ...] | None = None) -> Observation:
-    """Run a point (at ``rows`` and ``tests``) and read its values at every measured row."""
-    specs = problem.specs(point, rows, tests)
+            rows: np.ndarray | None = None, tests: tuple[str, ...] | None = None,
+            seeds: tuple[int, ...] | None = None) -> Observation:
+    """Run a point (at ``rows``, in ``tests``, on ``seeds``) and read its values at every
+    measured row."""
+    specs = problem.specs(point, rows, tests, seeds)
     table = run_specs(specs, out, pool, cache, problem.base.retries)
     per_seed, _ = measured.replicates(table, problem.data)
     values = per_seed.reindex(columns=list(problem.seeds)).to_numpy(float)
@@ -244,8 +256,10 @@ def build_surrogate(problem: Problem, base: Observation, params: list[Observatio
                          + [e.name for e in problem.effects]):
         diff = obs.log_values - base.log_values          # paired by seed
         ran = np.isfinite(obs.log_values).any(axis=1)    # rows the effect acts in were run
-        col = np.where(ran, obs.log_mean - base.log_mean, 0.0)
-        var = np.where(ran, pooled_seed_variance(problem, diff) / k, 0.0)
+        paired = np.where(np.isfinite(obs.log_values), base.log_values, np.nan)
+        n = np.maximum(np.isfinite(diff).sum(axis=1), 1)
+        col = np.where(ran, obs.log_mean - log_mean(paired), 0.0)
+        var = np.where(ran, pooled_seed_variance(problem, diff) / n, 0.0)
         columns.append(name)
         a.append(col)
         var_a.append(np.nan_to_num(var))
@@ -422,11 +436,11 @@ class Diagnosis:
                 f"runs done{eta})")
 
         with RunPool(scheduler, workers) as pool:
-            def obs(point, rows=None, tests=None):
+            def obs(point, rows=None, tests=None, seeds=None):
                 # the plan holds every run so far: 'rfca status DIR' follows the diagnosis
-                planned.update((s.run_hash(), s) for s in p.specs(point, rows, tests))
+                planned.update((s.run_hash(), s) for s in p.specs(point, rows, tests, seeds))
                 results.write_plan(self.out, list(planned.values()), p.base.source)
-                o = observe(p, point, self.out, pool, self.cache, rows, tests)
+                o = observe(p, point, self.out, pool, self.cache, rows, tests, seeds)
                 runs.update(o.runs)
                 return o
 
@@ -437,9 +451,10 @@ class Diagnosis:
             for par, step in zip(p.parameters, p.steps()):
                 values = dict(p.base_values())
                 values[par.name] = par.from_unit(par.to_unit(values[par.name]) + step)
-                params.append(obs({"parameters": values, "effect": None}))
+                params.append(obs({"parameters": values, "effect": None}, seeds=p.screen_seeds))
             effects = [obs({"parameters": p.base_values(), "effect": e.name,
-                            "effect_value": e.probe}, tests=e.tests) for e in p.effects]
+                            "effect_value": e.probe}, tests=e.tests, seeds=p.screen_seeds)
+                       for e in p.effects]
             surrogate = build_surrogate(p, base, params, effects)
             ranked = candidates(p, surrogate)
             refit, best = ranked[0], next((c for c in ranked[1:] if c["significant"]), None)
