@@ -275,6 +275,20 @@ def build_surrogate(problem: Problem, base: Observation, params: list[Observatio
                      np.log(t["value"].to_numpy(float)), columns, (np.array(lo), np.array(hi)))
 
 
+def screen(problem: Problem, base: Observation, obs) -> Surrogate:
+    """The screening evaluations (through ``obs(point, tests=, seeds=)``) and the surrogate
+    they make with the base point's."""
+    p = problem
+    params = []
+    for par, step in zip(p.parameters, p.steps()):
+        values = dict(p.base_values())
+        values[par.name] = par.from_unit(par.to_unit(values[par.name]) + step)
+        params.append(obs({"parameters": values, "effect": None}, seeds=p.screen_seeds))
+    effects = [obs({"parameters": p.base_values(), "effect": e.name, "effect_value": e.probe},
+                   tests=e.tests, seeds=p.screen_seeds) for e in p.effects]
+    return build_surrogate(p, base, params, effects)
+
+
 def point_of(problem: Problem, x: np.ndarray, effect: Effect | None) -> dict:
     """The parameter values (4 significant digits: stable run identities) of a fitted x."""
     steps = problem.steps()
@@ -447,15 +461,7 @@ class Diagnosis:
             stage(1, f"the base campaign at {len(p.table)} measured rows, {len(p.seeds)} seeds")
             base = obs(p.base_point())
             stage(2, f"{len(p.parameters)} base parameters and {len(p.effects)} effects")
-            params = []
-            for par, step in zip(p.parameters, p.steps()):
-                values = dict(p.base_values())
-                values[par.name] = par.from_unit(par.to_unit(values[par.name]) + step)
-                params.append(obs({"parameters": values, "effect": None}, seeds=p.screen_seeds))
-            effects = [obs({"parameters": p.base_values(), "effect": e.name,
-                            "effect_value": e.probe}, tests=e.tests, seeds=p.screen_seeds)
-                       for e in p.effects]
-            surrogate = build_surrogate(p, base, params, effects)
+            surrogate = screen(p, base, obs)
             ranked = candidates(p, surrogate)
             refit, best = ranked[0], next((c for c in ranked[1:] if c["significant"]), None)
             stage(3, "held-out reruns of the base refit" + (f" and of {best['effect']}"

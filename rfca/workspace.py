@@ -15,7 +15,10 @@ from .errors import InputError
 
 STATUS_FILE = "status.json"
 SPEC_FILE = "spec.json"
-RUNNING_FILE = "running.json"   # in a staging directory while its run is in progress
+RUNNING_FILE = "running.json"
+# what a job directory may hold before it is claimed: stores named by content, so runs and
+# specimens copied in from another job are reused, never mistaken
+SHAREABLE = ("runs", "specimens")   # in a staging directory while its run is in progress
 
 
 def write_text_atomic(path: Path, text: str) -> None:
@@ -59,8 +62,9 @@ def claim_directory(out: Path, identity: dict, command: str, what: str) -> None:
         if json.loads(path.read_text()).get("digest") != digest:
             raise InputError("out", str(out), f"a new directory or one holding this same 'rfca {command}' "
                              f"(it holds one with other {what})")
-    elif out.exists() and any(out.iterdir()):
-        raise InputError("out", str(out), f"a new or empty directory, or one written by "
+    elif out.exists() and any(p.name not in SHAREABLE for p in out.iterdir()):
+        raise InputError("out", str(out), f"a new or empty directory (content-addressed runs/ "
+                         f"and specimens/ may be there already), or one written by "
                          f"'rfca {command}' with these inputs")
     out.mkdir(parents=True, exist_ok=True)
     from . import __version__

@@ -1,0 +1,134 @@
+"""Benchmark: how often `rfca diagnose` names a hidden effect, how often it names one that is not
+there, and how much the held-out gap shrinks, on the tiny twin problem of the issue (3 H, 4
+seeds, UCT + tension + triaxial at 0.4 MPa; campaigns/diagnose_tiny.toml).
+
+Two parts, in one invocation:
+
+* DEM trials: for each case (a hidden effect and value, or none) "measured" data made by rfca on
+  its own seeds (4 per trial, never the diagnosis' 1-4) plus 3% noise, then a whole diagnosis
+  with real confirmation reruns. The first trial runs from nothing (its wall time is the issue's
+  45-minute figure); the others reuse its screening runs (content-addressed, hard-linked), so
+  each costs its truth runs and its held-out reruns.
+* A power curve from the first trial's real screen: the surrogate's signatures and the DEM's own
+  seed scatter make synthetic measurements at effect sizes that move the most affected quantity
+  by 5-40%; each is diagnosed on the surrogate (no reruns: the confirmation is what the DEM
+  trials add), many times, so rates have small errors.
+
+    .venv/bin/python bench/diagnosis_power.py --out DIR [--cases fine_bond_strength=0.6,none,...]
+                                              [--synthetic-trials 100]
+
+Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes it).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from rfca import campaign, diagnose, effects
+from rfca.executor import RunPool
+
+BASE = Path(__file__).resolve().parents[1] / "campaigns" / "diagnose_tiny.toml"
+QUANTITIES = ("peak_MPa", "E_gauge_MPa")
+NOISE = 0.03
+DEFAULT_CASES = "fine_bond_strength=0.6,none,fine_stiffness=2.0,density_by_H=0.1"
+SIZES = (0.05, 0.1, 0.2, 0.3, 0.4)   # the largest relative change of any measured quantity
+
+
+def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int) -> dict:
+    name, _, value = case.partition("=")
+    options = base.options if name == "none" else effects.effect(name).options(float(value),
+                                                                               base.options)
+    seeds = tuple(range(100 + 4 * trial, 104 + 4 * trial))
+    with RunPool() as pool:
+        data = diagnose.twin_measurements(replace(base, options=options), seeds, QUANTITIES,
+                                          NOISE, trial, root / "truth", pool, root / "specimens")
+    path = root / f"measured-{trial}.csv"
+    data.to_csv(path, index=False)
+    out = root / f"trial-{trial}"
+    if trial and not out.exists():
+        shutil.copytree(root / "trial-0" / "runs", out / "runs", copy_function=os.link)
+    problem = diagnose.problem_from(path, base, None, None, 4)
+    started = time.time()
+    s = diagnose.Diagnosis(problem, out, root / "specimens").run()
+    return {"case": case, "trial": trial, "truth_seeds": list(seeds),
+            "named": s["named_effect"], "not_separable_from": s["not_separable_from"],
+            "verdict": s["verdict"], "gap_before_pct": s["gap_before"],
+            "gap_after_pct": s["gap_after"], "gap_shrink": s.get("gap_shrink"),
+            "runs": s["runs"], "wall_s": time.time() - started,
+            "correct": (s["named_effect"] is None) if name == "none"
+            else name in (s["named_effect"], *s["not_separable_from"]),
+            "named_exactly": s["named_effect"] == (None if name == "none" else name)}
+
+
+def power_curve(root: Path, base: campaign.Campaign, trials: int) -> dict:
+    """Synthetic twins on the first trial's real screen (see the module docstring)."""
+    problem = diagnose.problem_from(root / "measured-0.csv", base, None, None, 4)
+    out = root / "trial-0"
+    with RunPool() as pool:   # every run is done: nothing starts
+        def obs(point, rows=None, tests=None, seeds=None):
+            return diagnose.observe(problem, point, out, pool, root / "specimens", rows, tests,
+                                    seeds)
+        b = obs(problem.base_point())
+        s = diagnose.screen(problem, b, obs)
+    k = len(problem.seeds)
+    seed_var = diagnose.pooled_seed_variance(problem, b.log_values)
+    # a synthetic measurement's noise against the simulated mean: both sides' seeds and the 3%
+    sd = np.sqrt(2 * seed_var / k + NOISE**2)
+    rng = np.random.default_rng(0)
+    n_par = len(problem.parameters)
+    curve = {}
+    for j, e in enumerate([None, *problem.effects]):
+        col = np.zeros(len(sd)) if e is None else s.A[:, n_par + j - 1]
+        for size in ([0.0] if e is None else SIZES):
+            t = 0.0 if e is None else np.log1p(size) / np.abs(col).max()
+            lo, hi = s.bounds_of(n_par + j - 1) if e is not None else (0, 0)
+            if e is not None and not (lo <= t <= hi or lo <= -t <= hi):
+                continue
+            t = t if e is None or lo <= t <= hi else -t
+            named = []
+            for _ in range(trials):
+                target = s.base + col * t + sd * rng.standard_normal(len(sd))
+                ranked = diagnose.candidates(problem, replace(s, target=target))
+                best = next((c for c in ranked[1:] if c["significant"]), None)
+                named.append(best["effect"] if best else None)
+            key = "none" if e is None else f"{e.name}@{size:g}"
+            right = None if e is None else e.name
+            curve[key] = {"effect": right, "size": size, "strength": float(t),
+                          "value": None if e is None else e.at_strength(t * e.strength(e.probe)),
+                          "named_rate": float(np.mean([n == right for n in named])),
+                          "wrong_rate": float(np.mean([n not in (None, right) for n in named])),
+                          "trials": trials}
+            print(key, curve[key], flush=True)
+    return curve
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--cases", default=DEFAULT_CASES)
+    parser.add_argument("--synthetic-trials", type=int, default=100)
+    args = parser.parse_args()
+    root = Path(args.out).resolve()
+    root.mkdir(parents=True, exist_ok=True)
+    base = campaign.load(BASE)
+    record_path = root / "diagnosis_power.json"
+    record = json.loads(record_path.read_text()) if record_path.exists() else {"dem_trials": []}
+    done = {t["trial"] for t in record["dem_trials"]}
+    for trial, case in enumerate(args.cases.split(",")):
+        if trial not in done:   # a rerun continues where it stopped
+            record["dem_trials"].append(dem_trial(root, base, case, trial))
+            record_path.write_text(json.dumps(record, indent=1))
+        print(record["dem_trials"][trial], flush=True)
+    record["power_curve"] = power_curve(root, base, args.synthetic_trials)
+    record_path.write_text(json.dumps(record, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,85 @@
+"""rfca diagnose on real tiny YADE runs (twin experiments): "measured" data made by rfca with a
+hidden effect on other seeds than the diagnosis', plus 3% noise, handed to `rfca diagnose` with
+the base campaign. A strong hidden effect is named and the held-out gap shrinks; data without
+one name none; binder dilution and fine bond strength come out as not separable. The three
+diagnoses share their screening runs (copied: runs are content-addressed), as a rerun would."""
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from rfca import campaign, diagnose, effects
+from rfca.executor import RunPool
+from tests.conftest import requires_yade
+
+pytestmark = [pytest.mark.engine, requires_yade]
+
+BASE = Path(__file__).resolve().parents[2] / "campaigns" / "diagnose_tiny.toml"
+TRIED = "binder_dilution,fine_bond_strength"
+SEEDS = 2
+
+
+@pytest.fixture(scope="module")
+def setting(tmp_path_factory):
+    root = tmp_path_factory.mktemp("diagnose")
+    base = campaign.load(BASE)
+    # uniaxial and tension at three H on two seeds: the cheapest twin that has an H pattern
+    base = replace(base, tests=("uct", "tension"), seeds=(1, 2))
+    return root, base
+
+
+def twin(root: Path, base, hidden: dict[str, float], trial: int) -> dict:
+    options = base.options
+    for name, value in hidden.items():
+        options = effects.effect(name).options(value, options)
+    seeds = (100 + 2 * trial, 101 + 2 * trial)
+    with RunPool() as pool:
+        data = diagnose.twin_measurements(replace(base, options=options), seeds,
+                                          ("peak_MPa", "E_gauge_MPa"), 0.03, trial,
+                                          root / "truth", pool, root / "specimens")
+    path = root / f"twin-{trial}.csv"
+    data.to_csv(path, index=False)
+    out = root / f"diagnosis-{trial}"
+    first = root / "diagnosis-0" / "runs"
+    if first.is_dir():   # the screening runs of the first diagnosis, reused
+        shutil.copytree(first, out / "runs", copy_function=os.link)
+    problem = diagnose.problem_from(path, base, TRIED, None, SEEDS)
+    return diagnose.Diagnosis(problem, out, root / "specimens").run()
+
+
+@pytest.fixture(scope="module")
+def hidden(setting):
+    root, base = setting
+    return twin(root, base, {"fine_bond_strength": 0.5}, 0)
+
+
+def test_a_hidden_fine_bond_strength_is_found_and_the_held_out_gap_shrinks(setting, hidden):
+    root, _ = setting
+    s = hidden
+    assert "fine_bond_strength" in (s["named_effect"], *s["not_separable_from"]), s["verdict"]
+    assert s["gap_after"] < 0.7 * s["gap_before"]
+    c = next(c for c in s["candidates"] if c["effect"] == "fine_bond_strength")
+    assert c["significant"] and c["value"] < 1.0   # weaker bonds on the fines, as hidden
+    out = root / "diagnosis-0"
+    assert campaign.load(out / "with_effect.toml").options != campaign.load(BASE).options
+    for name in ("diagnosis.json", "diagnosis.png", "results.csv", "report/index.html"):
+        assert (out / name).is_file()
+    assert s["runs"] <= sum(s["planned_runs"].values())
+
+
+def test_data_without_an_effect_name_none(setting, hidden):
+    root, base = setting
+    s = twin(root, base, {}, 1)
+    assert s["named_effect"] is None, s["verdict"]
+    assert s["gap_after"] is None and s["gap_before"] > 0
+
+
+def test_binder_dilution_and_fine_bond_strength_are_not_separable(hidden):
+    # both weaken the bonds more as the fines grow: three H cannot tell them apart
+    assert {hidden["named_effect"], *hidden["not_separable_from"]} == {"binder_dilution",
+                                                                      "fine_bond_strength"}
+    assert "not separable" in hidden["verdict"]
