@@ -440,20 +440,23 @@ class Diagnosis:
                         "parameters, effects or seeds")
         if Path(p.data.source).resolve() != self.out / "measured.csv":   # not a resume from it
             shutil.copyfile(p.data.source, self.out / "measured.csv")
-        started, runs, planned = time.time(), set(), {}
+        started, runs, planned, reused = time.time(), set(), {}, set()
 
         def stage(k: int, text: str) -> None:
-            done = len(runs)
-            eta = "" if not done else (f", about {(time.time() - started) / done * (total - done) / 60:.0f}"
-                                       " min left at most")
+            done, ran = len(runs), len(runs - reused)   # the ETA from the runs run here
+            eta = "" if not ran else (f", about {(time.time() - started) / ran * (total - done) / 60:.0f}"
+                                      " min left at most")
             say(f"stage {k}/{len(STAGES)} {STAGES[k - 1]}: {text} ({done} of at most {total} "
                 f"runs done{eta})")
 
         with RunPool(scheduler, workers) as pool:
             def obs(point, rows=None, tests=None, seeds=None):
                 # the plan holds every run so far: 'rfca status DIR' follows the diagnosis
-                planned.update((s.run_hash(), s) for s in p.specs(point, rows, tests, seeds))
+                specs = p.specs(point, rows, tests, seeds)
+                planned.update((s.run_hash(), s) for s in specs)
                 results.write_plan(self.out, list(planned.values()), p.base.source)
+                reused.update(s.run_hash() for s in specs if s.run_hash() not in runs
+                              and results.run_state(self.out, s.run_hash())[0] == "done")
                 o = observe(p, point, self.out, pool, self.cache, rows, tests, seeds)
                 runs.update(o.runs)
                 return o

@@ -174,3 +174,17 @@ def test_bad_inputs_are_refused_before_any_run(tmp_path, base):
     with pytest.raises(InputError, match="--budget-runs.*at least"):
         diagnose.Diagnosis(problem, tmp_path / "d").run(budget_runs=10, say=lambda _: None)
     assert not (tmp_path / "d").exists()
+
+
+def test_a_directory_holding_only_content_addressed_stores_can_be_claimed(tmp_path, base):
+    f = twin_file(tmp_path, base, {}, 0)
+    problem = diagnose.problem_from(f, base, "fine_stiffness", None, 4)
+    seeded = tmp_path / "seeded"
+    (seeded / "runs" / "0123456789abcdef").mkdir(parents=True)
+    (seeded / "specimens").mkdir()
+    assert diagnose.Diagnosis(problem, seeded).run(say=lambda _: None)["runs"] > 0
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match="new or empty directory"):
+        diagnose.Diagnosis(problem, other).run(say=lambda _: None)
