@@ -40,7 +40,7 @@ from .campaign import Campaign, measured_campaign_toml, numeric_parameter, parse
 from .engines import get_engine
 from .errors import EngineFailed, InputError
 from .executor import RunPool
-from .runspec import TESTS, RunSpec
+from .runspec import RunSpec
 from .workspace import claim_directory, without_nan, write_json_atomic, write_text_atomic
 
 DEFAULT_TOLERANCE = 0.03
@@ -510,6 +510,26 @@ def _progress_line(problem: Problem, rec: dict, budget: int, eta_s: float) -> st
             f"{'' if rec['met'] else f', at most {eta_s / 60:.0f} min left'}")
 
 
+def positive(data: measured.Measured, why: str) -> None:
+    """Refuse measured rows whose value is not positive (relative errors and logs need it)."""
+    bad = data.table[data.table["value"] <= 0]
+    if len(bad):
+        r = bad.iloc[0]
+        raise InputError(f"measured {r['quantity']}", r["value"], f"a positive value ({why})",
+                         str(data.source))
+
+
+def parameters_from(params: list[str] | None, base: Campaign,
+                    targets: measured.Measured) -> list[Parameter]:
+    """``--param NAME=LO:HI`` texts, each once, or the default set for the measured quantities."""
+    parameters = ([parse_parameter(text, base) for text in params] if params
+                  else default_parameters(base, targets))
+    names = [q.name for q in parameters]
+    if len(set(names)) != len(names):
+        raise InputError("--param", ", ".join(names), "each parameter once")
+    return parameters
+
+
 def problem_from(measured_path: Path, base: Campaign, at: list[float] | None,
                  params: list[str] | None, seeds: int, tolerance: float | None,
                  conversion: measured.Conversion | None = None) -> Problem:
@@ -520,15 +540,7 @@ def problem_from(measured_path: Path, base: Campaign, at: list[float] | None,
         tolerance = validate.number("--tolerance", tolerance, 0, 1, lo_open=True)
     data = measured.read(measured_path, conversion)
     targets = data.at(at)
-    bad = targets.table[targets.table["value"] <= 0]
-    if len(bad):
-        r = bad.iloc[0]
-        raise InputError(f"measured {r['quantity']}", r["value"], "a positive value (calibration "
-                         "fits relative errors)", str(measured_path))
-    parameters = ([parse_parameter(text, base) for text in params] if params
-                  else default_parameters(base, targets))
-    names = [q.name for q in parameters]
-    if len(set(names)) != len(names):
-        raise InputError("--param", ", ".join(names), "each parameter once")
+    positive(targets, "calibration fits relative errors")
+    parameters = parameters_from(params, base, targets)
     return Problem(base, data, targets, tuple(parameters), tuple(range(1, seeds + 1)),
                    tolerances(targets, tolerance))

@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 
 from . import __version__, measured, results
-from .calibrate import Parameter, default_parameters, parse_parameter
+from .calibrate import Parameter, parameters_from, positive
 from .campaign import Campaign, measured_campaign_toml, numeric_parameter
 from .effects import Effect, select
 from .engines import get_engine
@@ -567,13 +567,8 @@ def problem_from(measured_path: Path, base: Campaign, effects: str | None, param
     from . import validate
     seeds = validate.number("--seeds", seeds, 2, 50, integer=True)
     data = measured.read(measured_path, conversion)
-    bad = data.table[data.table["value"] <= 0]
-    if len(bad):
-        r = bad.iloc[0]
-        raise InputError(f"measured {r['quantity']}", r["value"], "a positive value (a diagnosis "
-                         "compares relative gaps)", str(measured_path))
-    parameters = ([parse_parameter(text, base) for text in params] if params
-                  else default_parameters(base, data))
+    positive(data, "a diagnosis compares relative gaps")
+    parameters = parameters_from(params, base, data)
     chosen = select(effects)
     keys = {k for e in chosen for k in e.keys}
     clash = [q.name for q in parameters if q.name in keys]
