@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rfca import campaign, diagnose, effects, measured
+from rfca import campaign, diagnose, effects
 from rfca.errors import InputError
 
 BASE = Path(__file__).resolve().parents[2] / "campaigns" / "diagnose_tiny.toml"
