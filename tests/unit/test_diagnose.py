@@ -188,3 +188,12 @@ def test_a_directory_holding_only_content_addressed_stores_can_be_claimed(tmp_pa
     (other / "notes.txt").write_text("mine")
     with pytest.raises(InputError, match="new or empty directory"):
         diagnose.Diagnosis(problem, other).run(say=lambda _: None)
+
+
+def test_the_diagnosis_figure_and_report_section_draw_from_the_record(tmp_path, base):
+    from rfca import report
+    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 1.8}, 3)
+    figs, tables = report.diagnosis_blocks(s, tmp_path)
+    assert (tmp_path / "diagnosis.png").stat().st_size > 10_000
+    assert "fine_stiffness" in tables[0]["html"] and "(base refit)" in tables[0]["html"]
+    assert figs[0]["caption"].startswith("Diagnosis: " + s["verdict"])
