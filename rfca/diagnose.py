@@ -52,6 +52,7 @@ from .workspace import claim_directory, without_nan, write_json_atomic, write_te
 ALPHA = 0.05              # family-wise false-positive rate of naming an effect
 PENALTY = 2.0             # held-out chi-square added per fitted parameter (Akaike)
 SEPARATION_CHI2 = 4.0     # an effect fitting within this of the best cannot be told from it
+SAME_SIGNATURE = 0.95     # |cos| of two signatures (base part projected out) that are one
 SIGNIFICANT_P = 0.05      # a disagreement row stands out from the noise below this p-value
 SCREEN_STEP = 0.15        # a base parameter's screening step in its unit coordinate
 RESULT_FILE, TOML_FILE = "diagnosis.json", "with_effect.toml"
@@ -531,14 +532,19 @@ class Diagnosis:
         cosines = signature_cosines(p, s, best["effect"])
         for c in ranked[1:]:
             c["signature_cosine_with_best"] = cosines[c["effect"]]
+        # not separable: fitting every row about as well, and predicting the held-out H about
+        # as well or with the same signature (the held-out score can differ only where a fit
+        # meets the end of an effect's plausible range)
         twins = [c["effect"] for c in ranked[1:] if c is not best and c["significant"]
-                 and c["chi2"] - best["chi2"] < SEPARATION_CHI2]
+                 and c["chi2"] - best["chi2"] < SEPARATION_CHI2
+                 and (c["score"] - best["score"] < SEPARATION_CHI2
+                      or cosines[c["effect"]] > SAME_SIGNATURE)]
         out.update(named_effect=best["effect"], not_separable_from=twins,
                    gap_after=mine["held_out_gap_pct"],
                    gap_shrink=1 - mine["held_out_gap_pct"] / refit["held_out_gap_pct"])
         out["verdict"] = (f"{best['effect']} = {best['value']:.4g} {best['unit']}".rstrip()
-                          + (f"; not separable from {', '.join(twins)} (the data fit them within "
-                             f"{SEPARATION_CHI2:g} chi2 units)" if twins else ""))
+                          + (f"; not separable from {', '.join(twins)} (the data fit them "
+                             f"within {SEPARATION_CHI2:g} chi2 units)" if twins else ""))
         return out
 
     def toml(self, point: dict) -> str:

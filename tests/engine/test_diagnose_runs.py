@@ -16,7 +16,9 @@ from rfca import campaign, diagnose, effects
 from rfca.executor import RunPool
 from tests.conftest import requires_yade
 
-pytestmark = [pytest.mark.engine, requires_yade]
+# the shared screen (about 100 tiny runs) is built inside the first test: 6 min on two idle
+# cores, three times that on a loaded machine
+pytestmark = [pytest.mark.engine, requires_yade, pytest.mark.timeout(3600)]
 
 BASE = Path(__file__).resolve().parents[2] / "campaigns" / "diagnose_tiny.toml"
 TRIED = "binder_dilution,fine_bond_strength"

@@ -132,7 +132,8 @@ def test_no_effect_names_none_in_most_trials(tmp_path, base):
 
 
 def test_binder_dilution_and_fine_bond_strength_are_not_separable(tmp_path, base):
-    s = diagnose_twin(tmp_path, base, {"fine_bond_strength": 0.6}, 0,
+    # a binder dilution whose fine-bond look-alike lies well inside its plausible range
+    s = diagnose_twin(tmp_path, base, {"binder_dilution": 0.6}, 0,
                       "binder_dilution,fine_bond_strength,platen_friction")
     assert {s["named_effect"], *s["not_separable_from"]} == {"binder_dilution",
                                                              "fine_bond_strength"}
