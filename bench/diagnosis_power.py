@@ -45,10 +45,11 @@ def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int) -> dic
     name, _, value = case.partition("=")
     options = base.options if name == "none" else effects.effect(name).options(float(value),
                                                                                base.options)
-    seeds = tuple(range(100 + 4 * trial, 104 + 4 * trial))
+    seeds = tuple(range(101 + 4 * trial, 105 + 4 * trial))
     with RunPool() as pool:
         data = diagnose.twin_measurements(replace(base, options=options), seeds, QUANTITIES,
-                                          NOISE, trial, root / "truth", pool, root / "specimens")
+                                          NOISE, 7 + trial, root / "truth", pool,
+                                          root / "specimens")
     path = root / f"measured-{trial}.csv"
     data.to_csv(path, index=False)
     out = root / f"trial-{trial}"

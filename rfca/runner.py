@@ -27,7 +27,7 @@ from .runspec import RunSpec, deck_digest, state_hash
 from .specimen import SpecimenSpec
 from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, check_unclaimed, checkpoint_time,
                         end_attempt, mark_running, read_status, staging_dir, stopped_attempts,
-                        write_json_atomic, write_text_atomic)
+                        without_nan, write_json_atomic, write_text_atomic)
 
 LOG_FILE = "engine.log"
 SPECIMEN_SUMMARY = "specimen.json"   # written once a specimen is finished and checked
@@ -396,7 +396,9 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
         result["wall_time_s"] = time.time() - started
         result["run_hash"] = run_spec.run_hash()
         result["executed_by"] = {"host": socket.gethostname(), "pid": os.getpid()}
-        write_json_atomic(staging / "result.json", result)
+        # a diagnostic without a value (the unbalanced force of a specimen whose bonds all
+        # failed at once) is null, not a failed run
+        write_json_atomic(staging / "result.json", without_nan(result))
     except BaseException as exc:
         raise end_failed_attempt(staging, out, exc, {"run_hash": run_spec.run_hash()},
                                  specimen_progress(engine, "specimen"))
