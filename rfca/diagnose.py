@@ -55,6 +55,7 @@ SEPARATION_CHI2 = 4.0     # an effect fitting within this of the best cannot be 
 SAME_SIGNATURE = 0.95     # |cos| of two signatures (base part projected out) that are one
 SIGNIFICANT_P = 0.05      # a disagreement row stands out from the noise below this p-value
 SCREEN_STEP = 0.15        # a base parameter's screening step in its unit coordinate
+TRUST_STEPS = 2.0         # how many steps (or probe strengths) from the base a fit may go
 RESULT_FILE, TOML_FILE = "diagnosis.json", "with_effect.toml"
 STAGES = ("base", "screen", "confirm")
 
@@ -266,12 +267,14 @@ def build_surrogate(problem: Problem, base: Observation, params: list[Observatio
         var_a.append(np.nan_to_num(var))
     steps = problem.steps()
     u0 = np.array([p.to_unit(v) for p, v in zip(problem.parameters, problem.base_values().values())])
-    lo = [min(-u / s, (1 - u) / s) for u, s in zip(u0, steps)]
-    hi = [max(-u / s, (1 - u) / s) for u, s in zip(u0, steps)]
+    # the linear surrogate is trusted within TRUST_STEPS screening steps of the base point (a
+    # fit running to a far bound on a straight line is not a prediction) and within the bounds
+    lo = [max(min(-u / s, (1 - u) / s), -TRUST_STEPS) for u, s in zip(u0, steps)]
+    hi = [min(max(-u / s, (1 - u) / s), TRUST_STEPS) for u, s in zip(u0, steps)]
     for e in problem.effects:
         s = [e.strength(v) / e.strength(e.probe) for v in e.plausible] + [0.0]
-        lo.append(min(s))
-        hi.append(max(s))
+        lo.append(max(min(s), -TRUST_STEPS))
+        hi.append(min(max(s), TRUST_STEPS))
     return Surrogate(base.log_mean, np.column_stack(a), np.column_stack(var_a), noise,
                      np.log(t["value"].to_numpy(float)), columns, (np.array(lo), np.array(hi)))
 
