@@ -13,7 +13,7 @@ number follows from the runs, so a resumed diagnosis equals an uninterrupted one
               numbers), and its noise from those pairs
     fit       on the linear surrogate they make, the base model refitted and each effect fitted
               together with the base parameters, by weighted bounded least squares; each judged
-              on held-out conditions (leave one H out) with 2 per parameter added (AIC), and by
+              on held-out conditions (leave one condition out) with 2 per parameter added (AIC), and by
               the likelihood ratio against the base refit, Bonferroni-corrected over the effects
     confirm   real reruns of each fold's held-out conditions at the values fitted without them,
               for the base refit (gap_before) and the best effect (gap_after); the effect is named
@@ -76,12 +76,9 @@ class Problem:
         return self.data.table
 
     def folds(self) -> list[np.ndarray]:
-        """Row masks of the held-out groups: one per measured H (one per condition when fewer
-        than 3 H are measured)."""
+        """Row masks of the held-out groups: one per measured condition (test, H, sigma3), all of
+        its quantities together; with one test measured, that is leave one H out."""
         t = self.table
-        h = t["fine_fraction"].to_numpy()
-        if len(np.unique(h)) >= 3:
-            return [h == x for x in np.unique(h)]
         keys = list(zip(t["test"], t["fine_fraction"], t["sigma3_MPa"]))
         return [np.array([k == x for k in keys]) for x in sorted(set(keys))]
 
@@ -586,10 +583,10 @@ def problem_from(measured_path: Path, base: Campaign, effects: str | None, param
                          "the effects tried")
     problem = Problem(base, data, tuple(parameters), chosen, tuple(range(1, seeds + 1)))
     folds = problem.folds()
-    if len(folds) < 3:
-        raise InputError("measured data", str(measured_path), "measurements at 3 or more H (or "
-                         "conditions): a diagnosis judges every model on conditions held out "
-                         "from its fit")
+    if len(folds) < 3 or data.table["fine_fraction"].nunique() < 2:
+        raise InputError("measured data", str(measured_path), "measurements at 3 or more "
+                         "conditions and 2 or more H: a diagnosis judges every model on "
+                         "conditions held out from its fit, and an effect by its pattern over H")
     n_rows = len(data.table)
     if n_rows - max(int(m.sum()) for m in folds) <= len(parameters) + 1:
         raise InputError("measured data", f"{n_rows} rows", f"more rows than the {len(parameters)}"

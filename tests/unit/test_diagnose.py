@@ -169,7 +169,7 @@ def test_bad_inputs_are_refused_before_any_run(tmp_path, base):
         diagnose.problem_from(f, base, None, None, 1)
     one_h = tmp_path / "one_h.csv"
     pd.read_csv(f).query("fine_fraction == 0.3 and test == 'uct'").to_csv(one_h, index=False)
-    with pytest.raises(InputError, match="3 or more H"):
+    with pytest.raises(InputError, match="3 or more conditions and 2 or more H"):
         diagnose.problem_from(one_h, base, None, None, 4)
     problem = diagnose.problem_from(f, base, None, None, 4)
     with pytest.raises(InputError, match="--budget-runs.*at least"):
