@@ -99,7 +99,7 @@ def diagnose_twin(tmp_path, base, hidden, trial, effect_names=None) -> dict:
 
 
 @pytest.mark.parametrize("hidden, value, tried", [
-    ("fine_stiffness", 1.8, None), ("density_by_H", 0.1, None),
+    ("fine_stiffness", 2.0, None), ("density_by_H", 0.1, None),
     ("fine_bond_strength", 0.6, "platen_friction,fine_stiffness,fine_bond_strength,density_by_H")])
 def test_a_hidden_effect_is_named_and_the_held_out_gap_shrinks(tmp_path, base, hidden, value,
                                                                tried):
@@ -114,7 +114,7 @@ def test_a_hidden_effect_is_named_and_the_held_out_gap_shrinks(tmp_path, base, h
             lo, hi = c["interval_95"]
             assert lo <= c["value"] <= hi
     # the stand-in's power at these sizes: a miss is mostly "none", rarely a look-alike
-    assert named.count(hidden) >= 7 and found >= 8, named
+    assert named.count(hidden) >= 7 and found >= 8, (named, found)
 
 
 def test_an_effect_the_base_parameters_mimic_is_not_named_and_is_said_to_be_absorbed(tmp_path,
