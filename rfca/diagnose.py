@@ -478,7 +478,12 @@ class Diagnosis:
             named = next(c for c in ranked if c["effect"] == summary["named_effect"])
             write_text_atomic(self.out / TOML_FILE, self.toml(named["point"]))
             summary["with_effect"] = {"campaign": TOML_FILE, "point": named["point"]}
+        t = p.table
+        noise = (pooled_seed_variance(p, base.log_values) / len(p.seeds)
+                 + ((t["std"] / t["value"]).fillna(0.0).to_numpy()) ** 2)
         summary.update(runs=len(runs), planned_runs=plan, wall_s=time.time() - started,
+                       # the RMS gap the noise alone leaves (seeds, measurement): no model does better
+                       noise_floor_pct=float(100 * np.sqrt(np.nanmean(noise))),
                        seeds=list(p.seeds), parameters=[q.name for q in p.parameters],
                        effects=[e.name for e in p.effects], measured=p.data.provenance(),
                        gap_base_pct=gap_pct(base.log_mean - surrogate.target),
@@ -623,5 +628,6 @@ def summary_text(summary: dict) -> str:
                      + ("  significant" if c["significant"] else ""))
     after = "-" if summary["gap_after"] is None else f"{summary['gap_after']:.1f}%"
     lines.append(f"  held-out gap (real reruns): base refit {summary['gap_before']:.1f}%, with the "
-                 f"named effect {after}; {summary['runs']} DEM runs, {summary['wall_s'] / 60:.0f} min")
+                 f"named effect {after} (the noise alone leaves {summary['noise_floor_pct']:.1f}%); "
+                 f"{summary['runs']} DEM runs, {summary['wall_s'] / 60:.0f} min")
     return "\n".join(lines)
