@@ -197,6 +197,7 @@ class Surrogate:
     target: np.ndarray        # log of the measured values
     columns: list[str]
     bounds: tuple[np.ndarray, np.ndarray]
+    design_effect: float = 1.0   # chi-square is divided by it (rows on one specimen correlate)
 
     def bounds_of(self, col: int) -> tuple[float, float]:
         return float(self.bounds[0][col]), float(self.bounds[1][col])
@@ -225,7 +226,7 @@ class Surrogate:
 
     def chi2(self, x: np.ndarray, cols: list[int], rows: np.ndarray) -> float:
         r = self.residual(x, cols)
-        return float(np.sum(r[rows] ** 2 / self.variance(x, cols)[rows]))
+        return float(np.sum(r[rows] ** 2 / self.variance(x, cols)[rows])) / self.design_effect
 
 
 def pooled_seed_variance(problem: Problem, logs: np.ndarray) -> np.ndarray:
@@ -241,6 +242,25 @@ def pooled_seed_variance(problem: Problem, logs: np.ndarray) -> np.ndarray:
         if ok:
             out[idx] = np.mean(var[ok])
     return out
+
+
+def design_effect(problem: Problem, logs: np.ndarray) -> float:
+    """Kish's design effect of the rows measured on one specimen: every test at one H and seed
+    runs on the same packing, so the seeds' deviations of those rows correlate and a pattern they
+    share is less certain than independent rows would make it. 1 + (m - 1) rho, m the rows per
+    H, rho the mean correlation across seeds of two rows at the same H (at least 0)."""
+    dev = logs - np.nanmean(logs, axis=1, keepdims=True)
+    sd = np.sqrt(np.nanmean(dev**2, axis=1))
+    rhos, sizes = [], []
+    for idx in problem.table.groupby("fine_fraction").indices.values():
+        sizes.append(len(idx))
+        for a in idx:
+            for b in idx:
+                ok = np.isfinite(dev[a]) & np.isfinite(dev[b])
+                if a < b and ok.sum() >= 2 and sd[a] > 0 and sd[b] > 0:
+                    rhos.append(np.mean(dev[a, ok] * dev[b, ok]) / (sd[a] * sd[b]))
+    rho = max(0.0, float(np.mean(rhos))) if rhos else 0.0
+    return 1.0 + (float(np.mean(sizes)) - 1.0) * rho
 
 
 def build_surrogate(problem: Problem, base: Observation, params: list[Observation],
@@ -273,7 +293,8 @@ def build_surrogate(problem: Problem, base: Observation, params: list[Observatio
         lo.append(max(min(s), -TRUST_STEPS))
         hi.append(min(max(s), TRUST_STEPS))
     return Surrogate(base.log_mean, np.column_stack(a), np.column_stack(var_a), noise,
-                     np.log(t["value"].to_numpy(float)), columns, (np.array(lo), np.array(hi)))
+                     np.log(t["value"].to_numpy(float)), columns, (np.array(lo), np.array(hi)),
+                     design_effect(problem, base.log_values))
 
 
 def screen(problem: Problem, base: Observation, obs) -> Surrogate:
@@ -484,6 +505,7 @@ class Diagnosis:
         summary.update(runs=len(runs), planned_runs=plan, wall_s=time.time() - started,
                        # the RMS gap the noise alone leaves (seeds, measurement): no model does better
                        noise_floor_pct=float(100 * np.sqrt(np.nanmean(noise))),
+                       design_effect=surrogate.design_effect,
                        seeds=list(p.seeds), parameters=[q.name for q in p.parameters],
                        effects=[e.name for e in p.effects], measured=p.data.provenance(),
                        gap_base_pct=gap_pct(base.log_mean - surrogate.target),
@@ -511,7 +533,9 @@ class Diagnosis:
         seed_var = pooled_seed_variance(p, base.log_values) / len(p.seeds)
         meas = ((p.table["std"] / p.table["value"]).fillna(0.0).to_numpy()) ** 2
         r = logs - target
-        return {"held_out_gap_pct": gap_pct(r), "cv_chi2": float(np.nansum(r**2 / (seed_var + meas))),
+        deff = design_effect(p, base.log_values)
+        return {"held_out_gap_pct": gap_pct(r),
+                "cv_chi2": float(np.nansum(r**2 / (seed_var + meas))) / deff,
                 "residual_pct": (100 * np.expm1(r)).tolist(), "runs": len(runs)}
 
     def verdict(self, ranked: list[dict], best: dict | None, confirmed: dict,
