@@ -629,13 +629,17 @@ def twin_measurements(campaign: Campaign, seeds: tuple[int, ...], quantities: tu
     """Measured data made by rfca (twin experiments): ``campaign`` (its hidden effect in its
     options) on ``seeds``, per condition the mean over seeds of every quantity times a
     lognormal factor of relative sd ``noise``, in the long format; std is the value's standard
-    uncertainty: the seed scatter over sqrt(K) and the added noise."""
+    uncertainty: the seed scatter (pooled over H) over sqrt(K) and the added noise."""
     campaign = replace(campaign, seeds=tuple(seeds))
     specs = campaign.run_specs(get_engine(campaign.engine).profile().version)
     data = measured.from_results(run_specs(specs, out, pool, cache, campaign.retries), quantities)
     rng = np.random.default_rng(noise_seed)
+    # the scatter pooled over H per test and quantity, as a laboratory reports it: a 2-seed sd
+    # of one row alone is itself too noisy to weigh with
+    rel = (data["std"] / data["value"]) ** 2
+    pooled = rel.groupby([data["test"], data["sigma3_MPa"], data["quantity"]]).transform("mean")
     data["value"] = data["value"] * np.exp(noise * rng.standard_normal(len(data)))
-    data["std"] = np.sqrt(data["std"] ** 2 / len(seeds) + (noise * data["value"]) ** 2)
+    data["std"] = data["value"] * np.sqrt(pooled / len(seeds) + noise**2)
     return data
 
 

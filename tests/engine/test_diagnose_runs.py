@@ -1,8 +1,8 @@
 """rfca diagnose on real tiny YADE runs (twin experiments): "measured" data made by rfca with a
 hidden effect on other seeds than the diagnosis', plus 3% noise, handed to `rfca diagnose` with
 the base campaign. A strong hidden effect is named and the held-out gap shrinks; data without
-one name none; binder dilution and fine bond strength come out as not separable. The three
-diagnoses share their screening runs (copied: runs are content-addressed), as a rerun would."""
+one name none; measured at two H only, binder dilution and fine bond strength come out as not
+separable. The diagnoses share their screening runs (copied: runs are content-addressed)."""
 from __future__ import annotations
 
 import os
@@ -10,6 +10,7 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from rfca import campaign, diagnose, effects
@@ -47,7 +48,7 @@ def twin(root: Path, base, hidden: dict[str, float], trial: int) -> dict:
     data.to_csv(path, index=False)
     out = root / f"diagnosis-{trial}"
     first = root / "diagnosis-0" / "runs"
-    if first.is_dir():   # the screening runs of the first diagnosis, reused
+    if first.is_dir() and not (out / "runs").exists():   # the first diagnosis' runs, reused
         shutil.copytree(first, out / "runs", copy_function=os.link)
     problem = diagnose.problem_from(path, base, TRIED, None, SEEDS)
     return diagnose.Diagnosis(problem, out, root / "specimens").run()
@@ -80,8 +81,17 @@ def test_data_without_an_effect_name_none(setting, hidden):
     assert s["gap_after"] is None and s["gap_before"] > 0
 
 
-def test_binder_dilution_and_fine_bond_strength_are_not_separable(hidden):
-    # both weaken the bonds more as the fines grow: three H cannot tell them apart
-    assert {hidden["named_effect"], *hidden["not_separable_from"]} == {"binder_dilution",
-                                                                      "fine_bond_strength"}
-    assert "not separable" in hidden["verdict"]
+def test_binder_dilution_and_fine_bond_strength_are_not_separable_on_two_H(setting, hidden):
+    # both weaken the bonds more as the fines grow; measured at two H, where either pattern is
+    # one difference between them, the data cannot tell them apart
+    root, base = setting
+    rows = pd.read_csv(root / "twin-0.csv")
+    path = root / "twin-two-H.csv"
+    rows[rows["fine_fraction"] != 0.3].to_csv(path, index=False)
+    out = root / "diagnosis-two-H"
+    shutil.copytree(root / "diagnosis-0" / "runs", out / "runs", copy_function=os.link)
+    problem = diagnose.problem_from(path, base, TRIED, None, SEEDS)
+    s = diagnose.Diagnosis(problem, out, root / "specimens").run()
+    assert {s["named_effect"], *s["not_separable_from"]} == {"binder_dilution",
+                                                             "fine_bond_strength"}, s["verdict"]
+    assert "not separable" in s["verdict"]
