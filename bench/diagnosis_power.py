@@ -15,7 +15,7 @@ Two parts, in one invocation:
   trials add), many times, so rates have small errors.
 
     .venv/bin/python bench/diagnosis_power.py --out DIR [--cases fine_bond_strength=0.6,none,...]
-                                              [--synthetic-trials 100]
+                                              [--synthetic-trials 100] [--sizes 0.05,0.1,...]
 
 Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes it).
 """
@@ -68,7 +68,8 @@ def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int) -> dic
             "named_exactly": s["named_effect"] == (None if name == "none" else name)}
 
 
-def power_curve(root: Path, base: campaign.Campaign, trials: int) -> dict:
+def power_curve(root: Path, base: campaign.Campaign, trials: int,
+                sizes: tuple[float, ...] = SIZES) -> dict:
     """Synthetic twins on the first trial's real screen (see the module docstring)."""
     problem = diagnose.problem_from(root / "measured-0.csv", base, None, None, 4)
     out = root / "trial-0"
@@ -87,7 +88,7 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int) -> dict:
     curve = {}
     for j, e in enumerate([None, *problem.effects]):
         col = np.zeros(len(sd)) if e is None else s.A[:, n_par + j - 1]
-        for size in ([0.0] if e is None else SIZES):
+        for size in ([0.0] if e is None else sizes):
             t = 0.0 if e is None else np.log1p(size) / np.abs(col).max()
             lo, hi = s.bounds_of(n_par + j - 1) if e is not None else (0, 0)
             if e is not None and not (lo <= t <= hi or lo <= -t <= hi):
@@ -115,6 +116,9 @@ def main() -> None:
     parser.add_argument("--out", required=True)
     parser.add_argument("--cases", default=DEFAULT_CASES)
     parser.add_argument("--synthetic-trials", type=int, default=100)
+    parser.add_argument("--sizes", default=",".join(f"{x:g}" for x in SIZES),
+                        help="effect sizes of the power curve: relative changes of the most "
+                        "affected quantity")
     args = parser.parse_args()
     root = Path(args.out).resolve()
     root.mkdir(parents=True, exist_ok=True)
@@ -127,7 +131,8 @@ def main() -> None:
             record["dem_trials"].append(dem_trial(root, base, case, trial))
             record_path.write_text(json.dumps(record, indent=1))
         print(record["dem_trials"][trial], flush=True)
-    record["power_curve"] = power_curve(root, base, args.synthetic_trials)
+    record["power_curve"] = power_curve(root, base, args.synthetic_trials,
+                                        tuple(float(x) for x in args.sizes.split(",")))
     record_path.write_text(json.dumps(record, indent=1))
 
 
