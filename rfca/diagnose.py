@@ -491,7 +491,8 @@ class Diagnosis:
             refit, best = ranked[0], next((c for c in ranked[1:] if c["significant"]), None)
             stage(3, "held-out reruns of the base refit" + (f" and of {best['effect']}"
                                                           if best else ""))
-            confirmed = {m["effect"]: self.held_out(m, obs, base) for m in [refit] + ([best] if best else [])}
+            confirmed = {m["effect"]: self.held_out(m, obs, surrogate)
+                         for m in [refit] + ([best] if best else [])}
             summary = self.verdict(ranked, best, confirmed, surrogate)
             summary["disagreements"], summary["patterns"] = disagreements(p, base.table,
                                                                          surrogate, refit)
@@ -499,12 +500,9 @@ class Diagnosis:
             named = next(c for c in ranked if c["effect"] == summary["named_effect"])
             write_text_atomic(self.out / TOML_FILE, self.toml(named["point"]))
             summary["with_effect"] = {"campaign": TOML_FILE, "point": named["point"]}
-        t = p.table
-        noise = (pooled_seed_variance(p, base.log_values) / len(p.seeds)
-                 + ((t["std"] / t["value"]).fillna(0.0).to_numpy()) ** 2)
         summary.update(runs=len(runs), planned_runs=plan, wall_s=time.time() - started,
                        # the RMS gap the noise alone leaves (seeds, measurement): no model does better
-                       noise_floor_pct=float(100 * np.sqrt(np.nanmean(noise))),
+                       noise_floor_pct=float(100 * np.sqrt(np.nanmean(surrogate.noise))),
                        design_effect=surrogate.design_effect,
                        seeds=list(p.seeds), parameters=[q.name for q in p.parameters],
                        effects=[e.name for e in p.effects], measured=p.data.provenance(),
@@ -520,7 +518,7 @@ class Diagnosis:
         report.build(self.out, self.out / "measured.csv", p.data.conversion)
         return summary
 
-    def held_out(self, model: dict, obs, base: Observation) -> dict:
+    def held_out(self, model: dict, obs, s: Surrogate) -> dict:
         """Real reruns of each fold's conditions at the values fitted without them."""
         p = self.problem
         logs = np.full(len(p.table), np.nan)
@@ -529,13 +527,9 @@ class Diagnosis:
             o = obs(point, rows=mask)
             logs[mask] = o.log_mean[mask]
             runs += o.runs
-        target = np.log(p.table["value"].to_numpy(float))
-        seed_var = pooled_seed_variance(p, base.log_values) / len(p.seeds)
-        meas = ((p.table["std"] / p.table["value"]).fillna(0.0).to_numpy()) ** 2
-        r = logs - target
-        deff = design_effect(p, base.log_values)
+        r = logs - s.target
         return {"held_out_gap_pct": gap_pct(r),
-                "cv_chi2": float(np.nansum(r**2 / (seed_var + meas))) / deff,
+                "cv_chi2": float(np.nansum(r**2 / s.noise)) / s.design_effect,
                 "residual_pct": (100 * np.expm1(r)).tolist(), "runs": len(runs)}
 
     def verdict(self, ranked: list[dict], best: dict | None, confirmed: dict,
