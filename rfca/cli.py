@@ -52,8 +52,18 @@ def _layer_progress():
     return show
 
 
+PACKER_HELP = ("the engine that fills and compacts the specimen (default: the profile's; "
+               "the tests are always YADE's)")
+
+
+def _specimen_spec(args: argparse.Namespace) -> specimen.SpecimenSpec:
+    """The specimen of -H, --profile, --seed and --packer (default: the profile's packer)."""
+    packer = {"packer": args.packer} if args.packer else {}
+    return specimen.profile(args.profile).specimen(args.H, seed=args.seed, **packer)
+
+
 def _run(args: argparse.Namespace) -> int:
-    spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
+    spec = _specimen_spec(args)
     optional = {"strain_rate_per_s": args.strain_rate, "vtk_every": args.vtk_every}
     loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
                           **{k: v for k, v in optional.items() if v is not None})
@@ -69,7 +79,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _specimen(args: argparse.Namespace) -> int:
-    spec = specimen.profile(args.profile).specimen(args.H, seed=args.seed)
+    spec = _specimen_spec(args)
     summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout,
                                       progress=_layer_progress(), threads=args.threads)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
@@ -208,6 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--sigma3", type=float, default=0.0, help="confining stress, MPa (triaxial)")
     run.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES))
     run.add_argument("--seed", type=int, default=1)
+    run.add_argument("--packer", default=None, choices=specimen.PACKERS, help=PACKER_HELP)
     run.add_argument("--strain-rate", type=float, default=None, help="axial strain rate, 1/s")
     run.add_argument("--vtk-every", type=int, default=None,
                      help="VTK snapshots (vtk/) every N loading steps besides the contact-table "
@@ -223,10 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
     spc.add_argument("-H", type=float, required=True)
     spc.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES))
     spc.add_argument("--seed", type=int, default=1)
+    spc.add_argument("--packer", default=None, choices=specimen.PACKERS, help=PACKER_HELP)
     spc.add_argument("--timeout", type=float, default=7200.0)
     spc.add_argument("--threads", type=int, default=1,
-                     help="engine threads for one large build (2 threads: 1.24x on 48,000 "
-                     "discs; with more than 1 the packing is not bit-reproducible)")
+                     help="engine threads (YADE) or MPI ranks (LIGGGHTS) for one large build "
+                     "(YADE: 1.24x on 48,000 discs with 2; with more than 1 the packing is not "
+                     "bit-reproducible)")
     spc.add_argument("--out", required=True)
     spc.set_defaults(func=_specimen)
 

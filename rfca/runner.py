@@ -31,6 +31,7 @@ from .workspace import (RUNNING_FILE, SPEC_FILE, STATUS_FILE, check_unclaimed, c
 
 LOG_FILE = "engine.log"
 SPECIMEN_SUMMARY = "specimen.json"   # written once a specimen is finished and checked
+STAGES_FILE = "stages.json"   # the specimen decks that finished: threads and engine seconds
 LOG_TAIL_LINES = 30
 PROGRESS_POLL_S = 2.0
 Progress = Callable[[dict], None]
@@ -134,18 +135,28 @@ def same_inputs(directory: Path, inputs: dict[str, str]) -> bool:
 
 
 def resume_checkpoint(workdir: Path, inputs: dict[str, str], names: list[str],
-                      previous: Sequence[Path]) -> Path | None:
-    """Copy the newest checkpoint of the earlier attempts that ran exactly these inputs into
-    ``workdir``, so the deck resumes from it; returns that attempt."""
+                      previous: Sequence[Path], stage_files: Sequence[str] = ()) -> Path | None:
+    """Copy what the earlier attempt that got furthest with exactly these inputs left into
+    ``workdir``, so the build resumes from it: the outputs of its finished decks
+    (``stage_files``) and its newest checkpoint inside a deck (``names``); returns that attempt."""
     usable = [old for old in previous
-              if checkpoint_time(old, names) > -math.inf and same_inputs(old, inputs)]
+              if build_progress(old, names, stage_files) > -math.inf and same_inputs(old, inputs)]
     if not usable:
         return None
-    newest = max(usable, key=lambda old: checkpoint_time(old, names))
-    for name in names:   # through a temporary name: an interrupted copy is no checkpoint
+    newest = max(usable, key=lambda old: build_progress(old, names, stage_files))
+    present = [n for n in stage_files if (newest / n).is_file()]
+    if checkpoint_time(newest, names) > -math.inf:
+        present += names
+    for name in present:   # through a temporary name: an interrupted copy is no checkpoint
         shutil.copy2(newest / name, workdir / f".{name}.copy")
         os.replace(workdir / f".{name}.copy", workdir / name)
     return newest
+
+
+def build_progress(directory: Path, names: Sequence[str], stage_files: Sequence[str]) -> float:
+    """When a build's newest checkpoint or finished deck's output was saved (-inf: neither)."""
+    saved = [(directory / n).stat().st_mtime for n in stage_files if (directory / n).is_file()]
+    return max([checkpoint_time(directory, names), *saved])
 
 
 def specimen_progress(engine: Engine, sub: str = "") -> Callable[[Path], float]:
@@ -154,8 +165,8 @@ def specimen_progress(engine: Engine, sub: str = "") -> Callable[[Path], float]:
     names = engine.checkpoint_files()
 
     def progress(attempt: Path) -> float:
-        d = attempt / sub
-        return math.inf if (d / SPECIMEN_SUMMARY).is_file() else checkpoint_time(d, names)
+        d = attempt / sub   # stages.json is rewritten whenever a deck finishes
+        return math.inf if (d / SPECIMEN_SUMMARY).is_file() else build_progress(d, names, [STAGES_FILE])
     return progress
 
 
@@ -175,19 +186,23 @@ def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions
                    profile: EngineProfile, workdir: Path, timeout_s: float,
                    progress: Progress | None = None, previous: Sequence[Path] = (),
                    threads: int = 1) -> dict:
-    """Fill, compact and check the specimen in ``workdir``; returns its summary (specimen.json).
-    ``progress`` receives the deck's progress records. An earlier attempt in ``previous`` with the
-    same inputs lends its finished specimen, else its newest checkpoint to resume from. More than one
-    engine thread is faster on large specimens but not bit-reproducible (recorded, also when only
-    an earlier attempt that this one resumed ran on them)."""
+    """Fill, compact and check the specimen in ``workdir`` with the packing ``engine``; returns its
+    summary (specimen.json). ``progress`` receives the decks' progress records. An earlier attempt
+    in ``previous`` with the same inputs lends its finished specimen, else what it got through:
+    its finished decks (skipped here) and its newest checkpoint inside a deck. More than one
+    engine thread or MPI rank is faster on large specimens but not bit-reproducible (recorded,
+    also when only an earlier attempt that this one resumed ran on them)."""
     loose = specimen.loose_layers(spec)
     inputs = engine.specimen_inputs(spec, material, options, loose)
     write_inputs(workdir, inputs)
     finished = reuse_finished_specimen(workdir, inputs, previous)
     if finished is not None:
         return finished
-    resume_checkpoint(workdir, inputs, engine.checkpoint_files(), previous)
-    resumed_after: list[int] = []   # the layer the deck says it resumed after, if it did
+    decks = engine.specimen_decks(inputs)
+    stage_files = [STAGES_FILE, *(name for _, outputs in decks for name in outputs)]
+    resume_checkpoint(workdir, inputs, engine.checkpoint_files(), previous, stage_files)
+    stages = json.loads((workdir / STAGES_FILE).read_text()) if (workdir / STAGES_FILE).is_file() else []
+    resumed_after: list[int] = []   # the layer the build says it resumed after, if it did
 
     def watch(record: dict) -> None:
         if record.get("stage") == "resumed":
@@ -195,24 +210,52 @@ def build_specimen(spec: SpecimenSpec, material: Material, options: ModelOptions
         if progress is not None:
             progress(record)
 
-    seconds = execute(engine.argv(profile, "specimen.py", threads), workdir, timeout_s,
-                      progress=watch)
+    done = [deck for deck, outputs in decks if all((workdir / f).is_file() for f in outputs)]
+    if done and len(decks) > 1:   # a deck that checkpoints itself says so in its own records
+        watch({"stage": "resumed", "layer": len(done), "layers": len(decks) - 1})
+    started = time.time()
+    for deck, _ in decks:
+        if deck in done:
+            continue
+        log = LOG_FILE if len(decks) == 1 else f"{Path(deck).stem}.log"
+        remaining = timeout_s - (time.time() - started)
+        seconds = execute(engine.argv(profile, deck, threads), workdir, max(remaining, 1.0),
+                          log_name=log, progress=watch)
+        stages.append({"deck": deck, "threads": threads, "engine_process_s": seconds})
+        write_json_atomic(workdir / STAGES_FILE, stages)
     check_outputs(workdir, engine.expected_specimen_files(),
                   engine.specimen_params(spec, material, options, loose))
     packing, info = engine.read_packing(workdir)
+    if not (workdir / specimen.PACKING_FILE).is_file():   # the file every test deck reads
+        specimen.write_packing(workdir / specimen.PACKING_FILE, packing)
     summary = specimen.summarize(packing, spec, info["height_m"] * 1e3)
     specimen.check_counts(summary)
-    threads = info["threads"]   # the most engine threads any of its attempts ran on
+    # the most engine threads any of its attempts ran on
+    threads = max([info.get("threads", 1), *(s["threads"] for s in stages)])
     irreproducible = engine.reproducibility(threads)
     summary.update(compaction_steps=info["steps"], compaction_layers=info["layers"],
                    final_wall_stress_MPa=info["wall_stress_Pa"] / 1e6,
                    seating_stop=info["seating_stop"], seating_steps=info["seating_steps"],
-                   engine_process_s=seconds, checkpoint_wall_s=info["checkpoint_wall_s"],
+                   engine_process_s=sum(s["engine_process_s"] for s in stages),
+                   checkpoint_wall_s=info["checkpoint_wall_s"],
                    engine=profile.name, engine_version=profile.version, engine_threads=threads,
                    resumed_after_layer=resumed_after[0] if resumed_after else None,
                    reproducible=irreproducible is None, not_reproducible_because=irreproducible)
     write_json_atomic(workdir / SPECIMEN_SUMMARY, summary)
     return summary
+
+
+def stages(run_spec: RunSpec) -> list[tuple[str, str]]:
+    """A run's pipeline, the one place that knows it: each stage with the engine that runs it.
+    The specimen stage leaves an engine-neutral packing (specimen.PACKING_FILE), so any packer
+    feeds the test engine."""
+    return [("specimen", run_spec.specimen.packer), ("test", run_spec.engine)]
+
+
+def packer_for(spec: SpecimenSpec, engine: Engine) -> Engine:
+    """The engine that builds ``spec``: ``engine`` itself when it is the packer (a test's stand-in
+    engine included), else the packer's own module."""
+    return engine if engine.name == spec.packer else get_engine(spec.packer)
 
 
 def specimen_key(spec: SpecimenSpec, material: Material, options: ModelOptions, engine: Engine,
@@ -228,6 +271,8 @@ def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile,
     """The compacted specimen of ``run_spec`` in ``cache``, built once and shared by every test,
     sigma3 and campaign that needs it (a file lock keeps concurrent workers from building twice).
     Also returns the engine seconds spent building it in this call (0 on a cache hit)."""
+    engine = packer_for(run_spec.specimen, engine)
+    profile = engine.profile() if engine.name != profile.name else profile
     key = specimen_key(run_spec.specimen, run_spec.material, run_spec.options, engine, profile)
     final = cache / key
     cache.mkdir(parents=True, exist_ok=True)
@@ -244,6 +289,7 @@ def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile,
 def check_built_specimen(run_spec: RunSpec, engine: Engine, source: Path) -> None:
     """Refuse a specimen directory that is unfinished or was built from other inputs than
     ``run_spec`` would render (H, profile, seed, material, model options, engine deck)."""
+    engine = packer_for(run_spec.specimen, engine)
     status = read_status(source)
     if status is None or status.get("status") != "done":
         raise InputError("specimen", str(source), "a directory holding a finished specimen "
@@ -262,7 +308,7 @@ def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = 
     """Build a specimen alone into ``out`` (used to check the paper-size packings); a finished
     specimen of the same inputs there is returned as it is."""
     validate.number("threads", threads, 1, os.cpu_count() or 1, integer=True)
-    engine = engine or get_engine("yade")
+    engine = packer_for(spec, engine) if engine is not None else get_engine(spec.packer)
     material, options, out = material or Material(), options or ModelOptions(), Path(out)
     status = read_status(out)
     if status is None:
@@ -305,11 +351,13 @@ def end_failed_attempt(staging: Path, out: Path, exc: BaseException, record: dic
     return raised
 
 
-def reproducibility(engine: Engine, specimen_summary: dict, test_threads: int = 1) -> dict:
+def reproducibility(packer: Engine, engine: Engine, specimen_summary: dict,
+                    test_threads: int = 1) -> dict:
     """Whether a run gives the same bytes however often it is rerun, interrupted or resumed:
-    both its specimen's build and its test stage must (the result record's two fields)."""
+    both its specimen's build (by ``packer``) and its test stage (by ``engine``) must (the result
+    record's two fields)."""
     reasons = [f"{stage} {reason}" for stage, reason in (
-        ("specimen", engine.reproducibility(specimen_summary.get("engine_threads", 1))),
+        ("specimen", packer.reproducibility(specimen_summary.get("engine_threads", 1))),
         ("test", engine.reproducibility(test_threads))) if reason is not None]
     return {"reproducible": not reasons, "not_reproducible_because": "; ".join(reasons) or None}
 
@@ -370,6 +418,7 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
     if specimen_dir is not None and specimen_cache is not None:
         raise InputError("specimen", str(specimen_dir), "either a specimen built beforehand or a "
                          f"specimen cache ({specimen_cache}), not both")
+    packer = packer_for(run_spec.specimen, engine)
     if specimen_dir is not None:
         check_built_specimen(run_spec, engine, Path(specimen_dir))
     previous = [p / "specimen" for p in stopped_attempts(out)]
@@ -384,14 +433,15 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
             specimen_s = 0.0
         elif specimen_cache is None:
             specimen_s = build_specimen(run_spec.specimen, run_spec.material, run_spec.options,
-                                        engine, profile, staging / "specimen", run_spec.timeout_s,
-                                        progress, previous)["engine_process_s"]
+                                        packer, packer.profile(), staging / "specimen",
+                                        run_spec.timeout_s, progress, previous)["engine_process_s"]
         else:
             cached, specimen_s = cached_specimen(run_spec, engine, profile, Path(specimen_cache))
             shutil.copytree(cached, staging / "specimen")
         result = run_test(run_spec, engine, profile, staging)
         result.update(reproducibility(
-            engine, json.loads((staging / "specimen" / SPECIMEN_SUMMARY).read_text())))
+            packer, engine, json.loads((staging / "specimen" / SPECIMEN_SUMMARY).read_text())))
+        result["stages"] = [{"stage": stage, "engine": name} for stage, name in stages(run_spec)]
         result["engine_process_s"] += specimen_s   # both engine processes of this call
         result["wall_time_s"] = time.time() - started
         result["run_hash"] = run_spec.run_hash()
@@ -401,6 +451,6 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
         write_json_atomic(staging / "result.json", without_nan(result))
     except BaseException as exc:
         raise end_failed_attempt(staging, out, exc, {"run_hash": run_spec.run_hash()},
-                                 specimen_progress(engine, "specimen"))
+                                 specimen_progress(packer, "specimen"))
     end_attempt(staging, out, {"status": "done", "run_hash": run_spec.run_hash()})
     return result

@@ -66,10 +66,13 @@ class RunSpec:
 
     def state_point(self) -> dict:
         """The canonical parameters that define the result (timeout excluded: it does not), with
-        the digest of the engine's decks and the code around them (deck_digest)."""
+        the digest of the engines' decks and the code around them (deck_digest; the packer's
+        too when another engine builds the specimen)."""
         d = self.to_dict()
         d.pop("timeout_s")
         d["deck_digest"] = deck_digest(self.engine)
+        if self.specimen.packer != self.engine:   # the packing stage's decks are part of it too
+            d["packer_digest"] = deck_digest(self.specimen.packer)
         return d
 
     def run_hash(self) -> str:

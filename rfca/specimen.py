@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -16,6 +17,9 @@ from . import validate
 from .errors import InputError, ParseError
 
 FINE, COARSE = 0, 1
+# The engines that build packings (rfca/engines); the packing they leave is engine-neutral.
+PACKERS = ("yade", "liggghts")
+PACKING_FILE = "packing.csv"   # id, class, x_m, y_m, r_m: what every test deck reads
 # The fine fraction at which the H-dependent effects (binder dilution, density by H) are neutral:
 # the paper's calibration point (rfca/effects.py).
 REFERENCE_FINE_FRACTION = 0.3
@@ -35,6 +39,7 @@ class SpecimenSpec:
     fill_area_fraction: float = 0.4
     compaction_stress_MPa: float = 0.5
     seed: int = 1
+    packer: str = "yade"   # the engine that fills and compacts it
 
     def __post_init__(self) -> None:
         validate.number("fine_fraction", self.fine_fraction, 0, 1, lo_open=True, hi_open=True)
@@ -55,6 +60,7 @@ class SpecimenSpec:
         validate.number("fill_area_fraction", self.fill_area_fraction, 0.05, 0.45)
         validate.number("compaction_stress_MPa", self.compaction_stress_MPa, 0.001, 10, unit="MPa")
         validate.number("seed", self.seed, 0, 2**31 - 1, integer=True)
+        validate.choice("packer", self.packer, PACKERS)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -71,12 +77,14 @@ class Profile:
     porosity: float
     n_layers: int
     scales: str
+    packer: str = "yade"   # the default packing engine, chosen from measurements (README)
 
     def specimen(self, fine_fraction: float, seed: int = 1, **overrides) -> SpecimenSpec:
         fine = tuple(round(d * self.fine_diameter_factor, 6) for d in PAPER_FINE_DIAMETER_MM)
         base = SpecimenSpec(fine_fraction=fine_fraction, width_mm=self.width_mm,
                             height_mm=self.height_mm, porosity=self.porosity,
-                            fine_diameter_mm=fine, n_layers=self.n_layers, seed=seed)
+                            fine_diameter_mm=fine, n_layers=self.n_layers, seed=seed,
+                            packer=self.packer)
         return replace(base, **overrides) if overrides else base
 
 
@@ -189,6 +197,28 @@ def _overlaps(x: float, y: float, r: float, xy: np.ndarray, radii: np.ndarray,
                 if dx * dx + dy * dy < rr * rr:
                     return True
     return False
+
+
+def write_packing(path: Path, packing: pd.DataFrame) -> None:
+    """The engine-neutral packing file (SI) from a packing table in mm (id, class, x, y, r)."""
+    pd.DataFrame({"id": packing["id"], "class": packing["class"], "x_m": packing["x_mm"] * 1e-3,
+                  "y_m": packing["y_mm"] * 1e-3, "r_m": packing["r_mm"] * 1e-3}).to_csv(
+        path, index=False, float_format="%.17g")
+
+
+def read_packing(path: Path) -> pd.DataFrame:
+    """A packing file (write_packing's or YADE's specimen deck's) as a table in mm."""
+    if not path.exists():
+        raise ParseError(f"{path} is missing: the specimen stage did not write it")
+    try:
+        df = pd.read_csv(path)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, OSError) as exc:
+        raise ParseError(f"{path} is malformed: {exc}") from exc
+    missing = [c for c in ("id", "class", "x_m", "y_m", "r_m") if c not in df.columns]
+    if missing:
+        raise ParseError(f"{path} lacks the columns {', '.join(missing)}: rebuild the specimen")
+    return pd.DataFrame({"id": df["id"], "class": df["class"], "x_mm": df["x_m"] * 1e3,
+                         "y_mm": df["y_m"] * 1e3, "r_mm": df["r_m"] * 1e3})
 
 
 def band_porosity(packing: pd.DataFrame, width_mm: float, height_mm: float,

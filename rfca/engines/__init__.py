@@ -3,9 +3,10 @@ from __future__ import annotations
 
 from .. import validate
 from .base import Engine
+from .liggghts import Liggghts
 from .yade import Yade
 
-ENGINES: dict[str, type] = {"yade": Yade}
+ENGINES: dict[str, type] = {"yade": Yade, "liggghts": Liggghts}
 
 
 def get_engine(name: str) -> Engine:

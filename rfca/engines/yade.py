@@ -22,7 +22,8 @@ import pandas as pd
 
 from ..errors import EngineNotFound, ParseError
 from ..materials import Material, ModelOptions
-from ..specimen import REFERENCE_FINE_FRACTION, SpecimenSpec, perimeter_per_solid_area
+from ..specimen import (PACKING_FILE, REFERENCE_FINE_FRACTION, SpecimenSpec,
+                        perimeter_per_solid_area, read_packing)
 from .base import EngineOutputs, EngineProfile, make_environment, python_literal
 
 MM = 1e-3
@@ -114,13 +115,13 @@ class Yade:
     def checkpoint_files(self) -> list[str]:
         return ["checkpoint.yade.gz"]   # the deck's own state is saved inside it
 
+    def specimen_decks(self, inputs: dict[str, str]) -> list[tuple[str, list[str]]]:
+        return [("specimen.py", self.expected_specimen_files())]   # one deck, its own checkpoints
+
     def read_packing(self, workdir: Path) -> tuple[pd.DataFrame, dict]:
-        """The compacted packing in mm, and the compaction record."""
-        df = _read_csv(workdir / "packing.csv", "packing")
-        info = _read_json(workdir / "packing.json")
-        packing = pd.DataFrame({"id": df["id"], "class": df["class"], "x_mm": df["x_m"] / MM,
-                                "y_mm": df["y_m"] / MM, "r_mm": df["r_m"] / MM})
-        return packing, info
+        """The compacted packing in mm (the deck writes the engine-neutral file itself), and the
+        compaction record."""
+        return read_packing(workdir / PACKING_FILE), _read_json(workdir / "packing.json")
 
     # ---- test stage -----------------------------------------------------------------------
     def test_params(self, run) -> dict:
@@ -244,7 +245,6 @@ def _profile() -> EngineProfile:
 
 # The columns the readers need from each table the decks write (their headers).
 OUTPUT_COLUMNS = {
-    "packing": ("id", "class", "x_m", "y_m", "r_m"),
     "particles": ("id", "class", "x_m", "y_m", "r_m"),
     "curve_raw": ("iter", "time_s", "axial_strain", "lateral_strain", "gauge_axial_strain",
                   "gauge_lateral_strain", "sigma_axial_Pa", "sigma_lateral_Pa", "unbalanced_force",

@@ -12,9 +12,8 @@ from pathlib import Path
 import jinja2
 import pandas as pd
 
-from .. import __version__, measured
+from .. import __version__, measured, specimen
 from ..analysis import contacts as contact_stats, cracks as crack_stats, study
-from ..engines import get_engine
 from ..engines.base import TEMPLATES
 from ..errors import InputError, ParseError
 from ..materials import Material
@@ -95,9 +94,9 @@ def diagnosis_blocks(summary: dict, out: Path) -> tuple[list[dict], list[dict]]:
     return [fig], [table]
 
 
-def specimen_figure(specimen_dir: Path, fine_fraction: float, engine_name: str = "yade") -> Path:
+def specimen_figure(specimen_dir: Path, fine_fraction: float) -> Path:
     """Draw a built specimen (packing and layer porosity) into ``specimen_dir/specimen.png``."""
-    packing, _ = get_engine(engine_name).read_packing(specimen_dir)
+    packing = specimen.read_packing(specimen_dir / specimen.PACKING_FILE)
     summary = json.loads((specimen_dir / "specimen.json").read_text())
     fig = figures.specimen_check(fine_fraction, packing, summary)
     path = specimen_dir / "specimen.png"
