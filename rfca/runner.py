@@ -53,12 +53,10 @@ def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LO
         try:
             code = _wait(proc, log_path, timeout_s, progress)
         except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+            _kill_group(proc)
             raise EngineFailed(f"timeout after {timeout_s:g} s", str(workdir), log_tail(log_path))
         except BaseException:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+            _kill_group(proc)
             raise
     text = log_path.read_text(errors="replace")
     if code == 3 or "RFCA_NAN" in text:
@@ -72,6 +70,16 @@ def execute(argv: list[str], workdir: Path, timeout_s: float, log_name: str = LO
         raise EngineFailed("the deck did not reach its completion marker", str(workdir),
                            log_tail(log_path))
     return time.time() - started
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """Kill the engine's whole process group (mpirun's ranks too), which may have ended already
+    (an interruption can come from the last progress record of a deck that has exited)."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait()
 
 
 def _wait(proc: subprocess.Popen, log_path: Path, timeout_s: float,

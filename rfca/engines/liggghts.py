@@ -263,7 +263,7 @@ def _profile() -> EngineProfile:
                              f"{INSTALL_HINT}")
     # even "-h" initialises MPI, which listens on 0.0.0.0: probe inside the namespace too
     out = subprocess.run(["unshare", "-rn", "sh", "-c", 'ip link set lo up && exec "$0" "$@"',
-                          exe, "-h"], capture_output=True, text=True, timeout=120,
+                          exe, "-log", "none", "-h"], capture_output=True, text=True, timeout=120,
                          stdin=subprocess.DEVNULL, env=dict(os.environ, **ROOT_ENV))
     match = re.search(r"LIGGGHTS-PUBLIC (\S+?),", out.stdout + out.stderr)
     if not match:
