@@ -3,6 +3,10 @@ with the same discs, bonds and engines, run side by side in one invocation (rati
 these machines are noisy). Also reports steps and wall time of the run itself.
 
     .venv/bin/python bench/deck_vs_bare.py [--profile quick] [--repeats 2]
+    .venv/bin/python bench/deck_vs_bare.py --profile paper --specimen DIR --max-strain 2e-4
+
+A paper-size specimen (28,000-64,000 discs, built beforehand with ``rfca specimen``) is loaded only
+to ``--max-strain``: the stepping rate is what is compared, not the test's outcome.
 """
 from __future__ import annotations
 
@@ -49,12 +53,20 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--profile", default="quick")
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("-H", type=float, default=0.3)
+    parser.add_argument("--packer", default=None, choices=specimen.PACKERS)
+    parser.add_argument("--specimen", default=None, help="a specimen directory built beforehand")
+    parser.add_argument("--max-strain", type=float, default=None,
+                        help="stop the loading at this axial strain (large specimens)")
     args = parser.parse_args()
     run_dir = Path(tempfile.mkdtemp(prefix="rfca-bench-")) / "uct"
-    spec = RunSpec(specimen=specimen.profile(args.profile).specimen(0.3), loading=LoadingSpec(test="uct"))
+    packer = {"packer": args.packer} if args.packer else {}
+    stop = {"max_axial_strain": args.max_strain} if args.max_strain else {}
+    spec = RunSpec(specimen=specimen.profile(args.profile).specimen(args.H, **packer),
+                   loading=LoadingSpec(test="uct", **stop))
     t0 = time.time()
-    result = runner.run(spec, run_dir)
-    print(f"{args.profile} UCT H=0.3: {result['steps']} loading steps, run wall time "
+    result = runner.run(spec, run_dir, specimen_dir=Path(args.specimen) if args.specimen else None)
+    print(f"{args.profile} UCT H={args.H}: {result['steps']} loading steps, run wall time "
           f"{result['wall_time_s']:.1f} s (specimen and test), E = {result['E_MPa']:.0f} MPa, "
           f"peak = {result['peak_MPa']:.2f} MPa, {result['n_particles']} discs")
     ratios = []

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from . import __version__, executor, runner, specimen
 from .analysis import study
+from .engines import get_engine
 from .errors import RfcaError
 from .runspec import TESTS, LoadingSpec, RunSpec
 
@@ -80,8 +81,10 @@ def _run(args: argparse.Namespace) -> int:
 
 def _specimen(args: argparse.Namespace) -> int:
     spec = _specimen_spec(args)
+    threads = args.threads or get_engine(spec.packer).default_threads(
+        sum(specimen.particle_counts(spec)))
     summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout,
-                                      progress=_layer_progress(), threads=args.threads)
+                                      progress=_layer_progress(), threads=threads)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
     from . import report
     print(f"drew {report.specimen_figure(Path(args.out), args.H)}")
@@ -236,10 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
     spc.add_argument("--seed", type=int, default=1)
     spc.add_argument("--packer", default=None, choices=specimen.PACKERS, help=PACKER_HELP)
     spc.add_argument("--timeout", type=float, default=7200.0)
-    spc.add_argument("--threads", type=int, default=1,
-                     help="engine threads (YADE) or MPI ranks (LIGGGHTS) for one large build "
-                     "(YADE: 1.24x on 48,000 discs with 2; with more than 1 the packing is not "
-                     "bit-reproducible)")
+    spc.add_argument("--threads", type=int, default=None,
+                     help="engine threads (YADE) or MPI ranks (LIGGGHTS) for one build (default: "
+                     "the packer's: YADE 1, as 2 give only 1.24x on 48,000 discs; LIGGGHTS every "
+                     "core from 10,000 discs); with more than 1 the packing is not bit-reproducible")
     spc.add_argument("--out", required=True)
     spc.set_defaults(func=_specimen)
 

@@ -130,8 +130,7 @@ class RunPool:
             specimens, futures = {}, {}
             for s in todo:
                 engine = get_engine(s.engine)
-                key = runner.specimen_key(s.specimen, s.material, s.options, engine,
-                                          engine.profile())
+                key = runner.run_specimen(s, engine, engine.profile())[2]
                 if key not in specimens:   # one task per distinct specimen, built first
                     specimens[key] = client.submit(specimen_task, s.to_dict(), cache,
                                                    key=f"rfca-specimen-{key}", priority=10**6,

@@ -274,14 +274,22 @@ def specimen_key(spec: SpecimenSpec, material: Material, options: ModelOptions, 
                        "engine_version": profile.version, "deck_digest": deck_digest(profile.name)})
 
 
+def run_specimen(run_spec: RunSpec, engine: Engine,
+                 profile: EngineProfile) -> tuple[Engine, EngineProfile, str]:
+    """The packer of ``run_spec``'s specimen, its profile and the specimen's identity (``engine``
+    and ``profile`` are the test stage's)."""
+    packer = packer_for(run_spec.specimen, engine)
+    packer_profile = profile if packer.name == profile.name else packer.profile()
+    return packer, packer_profile, specimen_key(run_spec.specimen, run_spec.material,
+                                                run_spec.options, packer, packer_profile)
+
+
 def cached_specimen(run_spec: RunSpec, engine: Engine, profile: EngineProfile,
                     cache: Path) -> tuple[Path, float]:
     """The compacted specimen of ``run_spec`` in ``cache``, built once and shared by every test,
     sigma3 and campaign that needs it (a file lock keeps concurrent workers from building twice).
     Also returns the engine seconds spent building it in this call (0 on a cache hit)."""
-    engine = packer_for(run_spec.specimen, engine)
-    profile = engine.profile() if engine.name != profile.name else profile
-    key = specimen_key(run_spec.specimen, run_spec.material, run_spec.options, engine, profile)
+    engine, profile, key = run_specimen(run_spec, engine, profile)
     final = cache / key
     cache.mkdir(parents=True, exist_ok=True)
     with open(cache / f".{key}.lock", "w") as lock:

@@ -7,6 +7,8 @@ cd "$(dirname "$0")/.."
 need_apt=()
 command -v yade >/dev/null 2>&1 || need_apt+=(yade)
 command -v liggghts >/dev/null 2>&1 || need_apt+=(liggghts)
+command -v mpirun >/dev/null 2>&1 || need_apt+=(openmpi-bin)   # LIGGGHTS runs under mpirun
+command -v ip >/dev/null 2>&1 || need_apt+=(iproute2)          # loopback in its private netns
 command -v unshare >/dev/null 2>&1 || need_apt+=(util-linux)
 command -v python3 >/dev/null 2>&1 || need_apt+=(python3)
 python3 -m venv --help >/dev/null 2>&1 || need_apt+=(python3-venv)

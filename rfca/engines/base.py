@@ -103,6 +103,11 @@ class Engine(Protocol):
         bit-reproducible)."""
         ...
 
+    def default_threads(self, n_discs: int) -> int:
+        """Threads (or MPI ranks) for one specimen build of ``n_discs`` discs alone on this
+        machine, where they pay for the reproducibility they cost."""
+        ...
+
     def reproducibility(self, threads: int) -> str | None:
         """None when a deck run on ``threads`` threads gives the same bytes every time, whether
         or not it was interrupted and resumed; otherwise why it does not."""

@@ -56,6 +56,7 @@ CONTROLS = {
     "landing_steps": 200,             # the wall slows to land on the target height over these
     "servo_gain": 5.0,                # full speed at a 20% force error
     "seating_max_steps": 40000,
+    "progress_intervals": 20,         # servo intervals between the seating's progress records
     "thermo_every": 1000,
 }
 
@@ -74,6 +75,11 @@ class Liggghts:
         return ["unshare", "-rn", "sh", "-c", 'ip link set lo up && exec "$0" "$@"',
                 shutil.which("mpirun") or "mpirun", "--allow-run-as-root", "--bind-to", "none",
                 "-np", str(threads), profile.executable, "-in", deck, "-log", "none"]
+
+    def default_threads(self, n_discs: int) -> int:
+        """MPI ranks where they pay: 2 ranks gave 1.88x at 66,304 discs and were slower at 1,750
+        (ENGINE_NOTES.md), so every core from 10,000 discs on, else one."""
+        return (os.cpu_count() or 1) if n_discs >= 10_000 else 1
 
     def reproducibility(self, threads: int) -> str | None:
         if threads > 1:
@@ -114,9 +120,10 @@ class Liggghts:
             box_yhi=float(fill.sum()) + 2 * margin, box_zlo=-1.5 * margin, box_zhi=1.5 * margin,
             max_chunks=c["compaction_max_steps"] // c["check_interval"],
             relax_chunks=c["relax_steps"] // c["check_interval"],
-            seating_chunks=c["seating_max_steps"] // c["check_interval"],
+            seating_blocks=c["seating_max_steps"] // (c["check_interval"] * c["progress_intervals"]),
+            seating_max_steps=c["seating_max_steps"],
             **{k: c[k] for k in ("check_interval", "unbalanced_tol", "landing_steps",
-                                 "servo_gain", "thermo_every")})
+                                 "servo_gain", "thermo_every", "progress_intervals")})
         return p
 
     def specimen_inputs(self, spec: SpecimenSpec, material: Material, options: ModelOptions,

@@ -68,6 +68,9 @@ class Yade:
         # OpenMP threads (-j) sum contact forces in a varying order: only -j1 is bit-reproducible.
         return ["unshare", "-rn", profile.executable, "-j", str(threads), "-n", "-x", deck]
 
+    def default_threads(self, n_discs: int) -> int:
+        return 1   # 2 threads gave only 1.24x at 48,000 discs, and lose bit-reproducibility
+
     def reproducibility(self, threads: int) -> str | None:
         # One thread: the decks resume from checkpoints exactly (each run continues from the
         # reloaded checkpoint, as a resume does: docs/architecture.md).
