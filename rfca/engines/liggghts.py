@@ -93,20 +93,18 @@ class Liggghts:
         # like YADE's, the packing depends on no model option (``options`` unused)
         c = CONTROLS
         w = spec.width_mm * MM
-        r_fine, r_coarse = (sum(d) / 4.0 * MM for d in (spec.fine_diameter_mm, spec.coarse_diameter_mm))
         r = loose["r_mm"].to_numpy() * MM
         r_load = float(np.sum(r**3) / np.sum(r**2))   # area-weighted mean radius: carries the load
-        e = material.linear_contact_modulus_MPa * MPA * c["compaction_stiffness_factor"]
-        kn = {"ff": e, "cc": e, "fc": e * 2 * r_fine / (r_fine + r_coarse),
-              "fw": e, "cw": e, "ww": e}
+        # every contact kn = E t, as YADE's compaction has it (its per-class moduli E t / R give
+        # 2 Ea Ra Eb Rb / (Ea Ra + Eb Rb) = E t for any pair); PFC2D's per-pair form is the bonds'
+        kn = material.linear_contact_modulus_MPa * MPA * c["compaction_stiffness_factor"]
         r_min = float(r.min())
         mass = material.density_kg_m3 * math.pi * r_min**2 * c["compaction_dt_factor"] ** 2
-        dt = c["timestep_fraction"] * math.sqrt(mass / max(kn.values()))
-        p = {f"kn_{k}": v for k, v in kn.items()}
-        p.update({f"kt_{k}": v / material.contact_kn_over_ks for k, v in kn.items()})
+        dt = c["timestep_fraction"] * math.sqrt(mass / kn)
         # critical damping 2 sqrt(k / m_eff) per unit effective mass: m/2 between discs, m at walls
-        p.update({f"gn_{k}": c["damping_ratio"] * 2 * math.sqrt(v / (mass if "w" in k else mass / 2))
-                  for k, v in kn.items()})
+        p = {"kn": kn, "kt": kn / material.contact_kn_over_ks,
+             "gn_discs": c["damping_ratio"] * 2 * math.sqrt(kn / (mass / 2)),
+             "gn_walls": c["damping_ratio"] * 2 * math.sqrt(kn / mass)}
         max_step = c["compaction_step_fraction"] * r_load
         fill = loose.groupby("layer")["fill_height_mm"].first().to_numpy() * MM
         margin = spec.coarse_diameter_mm[1] * MM
