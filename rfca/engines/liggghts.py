@@ -10,9 +10,10 @@ uninterrupted build takes the same path through them, so both give the same byte
 seats the packing at the true stiffness and writes it (packing.dump), which rfca turns into the
 engine-neutral packing the YADE test decks read.
 
-Scaling, a documented choice: every disc has the same mass (the finest disc's, times the
-square of ``compaction_dt_factor``), so one timestep serves all; the packing stage is geometric
-and quasi-static, so masses set the path's time scale, not the jammed state it reaches.
+Scaling, a documented choice: every disc's density is the true one times the square of
+``compaction_dt_factor`` (uniform mass scaling), so the timestep is that factor times the finest
+disc's; the packing stage is geometric and quasi-static, so masses set the path's time scale,
+not the jammed state it reaches.
 """
 from __future__ import annotations
 
@@ -99,12 +100,18 @@ class Liggghts:
         # 2 Ea Ra Eb Rb / (Ea Ra + Eb Rb) = E t for any pair); PFC2D's per-pair form is the bonds'
         kn = material.linear_contact_modulus_MPa * MPA * c["compaction_stiffness_factor"]
         r_min = float(r.min())
-        mass = material.density_kg_m3 * math.pi * r_min**2 * c["compaction_dt_factor"] ** 2
-        dt = c["timestep_fraction"] * math.sqrt(mass / kn)
-        # critical damping 2 sqrt(k / m_eff) per unit effective mass: m/2 between discs, m at walls
+        # uniform mass scaling: the true density times compaction_dt_factor^2 for every disc, so
+        # the timestep is that factor times the finest disc's, and a coarse disc ringed by fine
+        # ones stays as much heavier than them as it truly is (equal masses made it unstable)
+        density = material.density_kg_m3 * c["compaction_dt_factor"] ** 2
+        dt = c["timestep_fraction"] * math.sqrt(math.pi * r_min**2 * density / kn)
+        m_fine, m_coarse = (math.pi * (sum(d) / 4.0 * MM) ** 2 * density
+                            for d in (spec.fine_diameter_mm, spec.coarse_diameter_mm))
+        # critical damping 2 sqrt(k / m_eff) per unit effective mass, at the classes' mean masses
+        m_eff = {"ff": m_fine / 2, "fc": m_fine * m_coarse / (m_fine + m_coarse),
+                 "cc": m_coarse / 2, "fw": m_fine, "cw": m_coarse}
         p = {"kn": kn, "kt": kn / material.contact_kn_over_ks,
-             "gn_discs": c["damping_ratio"] * 2 * math.sqrt(kn / (mass / 2)),
-             "gn_walls": c["damping_ratio"] * 2 * math.sqrt(kn / mass)}
+             **{f"gn_{pair}": c["damping_ratio"] * 2 * math.sqrt(kn / m) for pair, m in m_eff.items()}}
         max_step = c["compaction_step_fraction"] * r_load
         fill = loose.groupby("layer")["fill_height_mm"].first().to_numpy() * MM
         margin = spec.coarse_diameter_mm[1] * MM
@@ -112,7 +119,7 @@ class Liggghts:
             width_m=w, half_width_m=w / 2, porosity=spec.porosity,
             compaction_stress_Pa=spec.compaction_stress_MPa * MPA,
             seating_stress_Pa=0.1 * spec.compaction_stress_MPa * MPA,
-            disc_mass_kg=mass, dt_s=dt, max_step_m=max_step, max_velocity=max_step / dt,
+            disc_density_kg_m3=density, dt_s=dt, max_step_m=max_step, max_velocity=max_step / dt,
             skin_m=max(3.0 * max_step, 0.3 * r_min), load_diameter_m=2 * r_load,
             box_xlo=-margin, box_xhi=w + margin, box_ylo=-margin,
             box_yhi=float(fill.sum()) + 2 * margin, box_zlo=-1.5 * margin, box_zhi=1.5 * margin,
@@ -203,15 +210,15 @@ def _data_file(rows: pd.DataFrame, params: dict) -> str:
     """A layer's loose discs as a LIGGGHTS data file (id type diameter density x y z), y from
     the layer's base; ids are the rows' positions in the whole fill, from 1."""
     r = rows["r_mm"].to_numpy() * MM
-    density = params["disc_mass_kg"] / (math.pi * r**2)   # equal masses (module docstring)
     head = [f"LIGGGHTS data: loose discs of layer {int(rows['layer'].iloc[0])}", "",
             f"{len(rows)} atoms", "3 atom types", "",
             f"{params['box_xlo']!r} {params['box_xhi']!r} xlo xhi",
             f"{params['box_ylo']!r} {params['box_yhi']!r} ylo yhi",
             f"{params['box_zlo']!r} {params['box_zhi']!r} zlo zhi", "", "Atoms", ""]
+    rho = params["disc_density_kg_m3"]
     body = [f"{i + 1} {TYPES[int(c)]} {2 * ri!r} {rho!r} {x * MM!r} {y * MM!r} 0.0"
-            for i, c, ri, rho, x, y in zip(rows.index, rows["class"], r.tolist(), density.tolist(),
-                                           rows["x_mm"].tolist(), rows["y_mm"].tolist())]
+            for i, c, ri, x, y in zip(rows.index, rows["class"], r.tolist(),
+                                      rows["x_mm"].tolist(), rows["y_mm"].tolist())]
     return "\n".join([*head, *body, ""])
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from rfca import runner, specimen
 from rfca.engines import get_engine
-from rfca.engines.liggghts import Liggghts, _quote
+from rfca.engines.liggghts import CONTROLS, Liggghts, _quote
 from rfca.errors import InputError, ParseError
 from rfca.materials import Material, ModelOptions
 from rfca.runspec import LoadingSpec, RunSpec
@@ -72,8 +72,8 @@ def test_the_layer_data_files_hold_every_loose_disc_once_inside_the_box(rendered
     assert np.allclose(data["d"].to_numpy() / 2, loose["r_mm"].to_numpy() * 1e-3)
     assert (data["type"].map({1: specimen.FINE, 2: specimen.COARSE}).to_numpy()
             == loose["class"].to_numpy()).all()
-    masses = np.pi * (data["d"] / 2) ** 2 * data["rho"]
-    assert np.allclose(masses, params["disc_mass_kg"])   # equal masses: one timestep serves all
+    # uniform mass scaling: one density, the true one times the timestep factor squared
+    assert np.allclose(data["rho"], Material().density_kg_m3 * CONTROLS["compaction_dt_factor"] ** 2)
     assert (data["x"] - data["d"] / 2 >= 0).all() and (data["x"] + data["d"] / 2 <= params["width_m"]).all()
     # the servo must not outrun the neighbour lists (LIGGGHTS: vel_max < skin / (2 dt))
     assert params["max_velocity"] * params["dt_s"] < params["skin_m"] / 2
