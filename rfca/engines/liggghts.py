@@ -10,10 +10,9 @@ uninterrupted build takes the same path through them, so both give the same byte
 seats the packing at the true stiffness and writes it (packing.dump), which rfca turns into the
 engine-neutral packing the YADE test decks read.
 
-Scaling, a documented choice: every disc's density is the true one times the square of
-``compaction_dt_factor`` (uniform mass scaling), so the timestep is that factor times the finest
-disc's; the packing stage is geometric and quasi-static, so masses set the path's time scale,
-not the jammed state it reaches.
+Scaling, a documented choice: each class's discs share one mass, in proportion to the class's
+mean radius (specimen_params says why), so one timestep serves all; the packing stage is
+geometric and quasi-static, so masses set the path's time scale, not the jammed state it reaches.
 """
 from __future__ import annotations
 
@@ -100,13 +99,16 @@ class Liggghts:
         # 2 Ea Ra Eb Rb / (Ea Ra + Eb Rb) = E t for any pair); PFC2D's per-pair form is the bonds'
         kn = material.linear_contact_modulus_MPa * MPA * c["compaction_stiffness_factor"]
         r_min = float(r.min())
-        # uniform mass scaling: the true density times compaction_dt_factor^2 for every disc, so
-        # the timestep is that factor times the finest disc's, and a coarse disc ringed by fine
-        # ones stays as much heavier than them as it truly is (equal masses made it unstable)
-        density = material.density_kg_m3 * c["compaction_dt_factor"] ** 2
-        dt = c["timestep_fraction"] * math.sqrt(math.pi * r_min**2 * density / kn)
-        m_fine, m_coarse = (math.pi * (sum(d) / 4.0 * MM) ** 2 * density
-                            for d in (spec.fine_diameter_mm, spec.coarse_diameter_mm))
+        # mass scaling per class, in proportion to the class's mean radius (the finest disc's
+        # true mass times compaction_dt_factor^2 at the fine class): a disc's contacts grow with
+        # its perimeter, so every disc's mass over its contacts' stiffness is about the same, as
+        # YADE's per-body density scaling makes it. True densities left a coarse disc too heavy
+        # to get out of the wall's way (it passed through); equal masses, too light for the fine
+        # discs ringing it (the layers did not settle).
+        r_fine, r_coarse = (sum(d) / 4.0 * MM for d in (spec.fine_diameter_mm, spec.coarse_diameter_mm))
+        m_fine = material.density_kg_m3 * math.pi * r_min**2 * c["compaction_dt_factor"] ** 2
+        m_coarse = m_fine * r_coarse / r_fine
+        dt = c["timestep_fraction"] * math.sqrt(m_fine / kn)
         # critical damping 2 sqrt(k / m_eff) per unit effective mass, at the classes' mean masses
         m_eff = {"ff": m_fine / 2, "fc": m_fine * m_coarse / (m_fine + m_coarse),
                  "cc": m_coarse / 2, "fw": m_fine, "cw": m_coarse}
@@ -119,8 +121,8 @@ class Liggghts:
             width_m=w, half_width_m=w / 2, porosity=spec.porosity,
             compaction_stress_Pa=spec.compaction_stress_MPa * MPA,
             seating_stress_Pa=0.1 * spec.compaction_stress_MPa * MPA,
-            disc_density_kg_m3=density, dt_s=dt, max_step_m=max_step, max_velocity=max_step / dt,
-            skin_m=max(3.0 * max_step, 0.3 * r_min), load_diameter_m=2 * r_load,
+            mass_fine_kg=m_fine, mass_coarse_kg=m_coarse, dt_s=dt, max_step_m=max_step, max_velocity=max_step / dt,
+            skin_m=max(3.0 * max_step, 0.3 * r_min), mean_diameter_m=2 * float(r.mean()),
             box_xlo=-margin, box_xhi=w + margin, box_ylo=-margin,
             box_yhi=float(fill.sum()) + 2 * margin, box_zlo=-1.5 * margin, box_zhi=1.5 * margin,
             max_chunks=c["compaction_max_steps"] // c["check_interval"],
@@ -215,10 +217,10 @@ def _data_file(rows: pd.DataFrame, params: dict) -> str:
             f"{params['box_xlo']!r} {params['box_xhi']!r} xlo xhi",
             f"{params['box_ylo']!r} {params['box_yhi']!r} ylo yhi",
             f"{params['box_zlo']!r} {params['box_zhi']!r} zlo zhi", "", "Atoms", ""]
-    rho = params["disc_density_kg_m3"]
-    body = [f"{i + 1} {TYPES[int(c)]} {2 * ri!r} {rho!r} {x * MM!r} {y * MM!r} 0.0"
-            for i, c, ri, x, y in zip(rows.index, rows["class"], r.tolist(),
-                                      rows["x_mm"].tolist(), rows["y_mm"].tolist())]
+    mass = {FINE: params["mass_fine_kg"], COARSE: params["mass_coarse_kg"]}
+    body = [f"{i + 1} {TYPES[int(c)]} {2 * ri!r} {mass[int(c)] / (math.pi * ri**2)!r} {x * MM!r} "
+            f"{y * MM!r} 0.0" for i, c, ri, x, y in zip(rows.index, rows["class"], r.tolist(),
+                                                      rows["x_mm"].tolist(), rows["y_mm"].tolist())]
     return "\n".join([*head, *body, ""])
 
 

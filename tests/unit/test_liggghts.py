@@ -10,7 +10,7 @@ import pytest
 
 from rfca import runner, specimen
 from rfca.engines import get_engine
-from rfca.engines.liggghts import CONTROLS, Liggghts, _quote
+from rfca.engines.liggghts import Liggghts, _quote
 from rfca.errors import InputError, ParseError
 from rfca.materials import Material, ModelOptions
 from rfca.runspec import LoadingSpec, RunSpec
@@ -72,8 +72,12 @@ def test_the_layer_data_files_hold_every_loose_disc_once_inside_the_box(rendered
     assert np.allclose(data["d"].to_numpy() / 2, loose["r_mm"].to_numpy() * 1e-3)
     assert (data["type"].map({1: specimen.FINE, 2: specimen.COARSE}).to_numpy()
             == loose["class"].to_numpy()).all()
-    # uniform mass scaling: one density, the true one times the timestep factor squared
-    assert np.allclose(data["rho"], Material().density_kg_m3 * CONTROLS["compaction_dt_factor"] ** 2)
+    # one mass per class, in proportion to the class's mean radius
+    masses = np.pi * (data["d"] / 2) ** 2 * data["rho"]
+    fine, coarse = (masses[data["type"] == t] for t in (1, 2))
+    assert np.allclose(fine, params["mass_fine_kg"]) and np.allclose(coarse, params["mass_coarse_kg"])
+    assert params["mass_coarse_kg"] / params["mass_fine_kg"] == pytest.approx(
+        sum(SPEC.coarse_diameter_mm) / sum(SPEC.fine_diameter_mm))
     assert (data["x"] - data["d"] / 2 >= 0).all() and (data["x"] + data["d"] / 2 <= params["width_m"]).all()
     # the servo must not outrun the neighbour lists (LIGGGHTS: vel_max < skin / (2 dt))
     assert params["max_velocity"] * params["dt_s"] < params["skin_m"] / 2
