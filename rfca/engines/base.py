@@ -6,6 +6,7 @@ which files come out, how to read them into engine-neutral tables).
 """
 from __future__ import annotations
 
+import json
 import math
 import numbers
 from dataclasses import dataclass
@@ -14,6 +15,8 @@ from typing import Callable, Protocol
 
 import jinja2
 import pandas as pd
+
+from ..errors import ParseError
 
 TEMPLATES = Path(__file__).resolve().parents[1] / "templates"   # templates/ of the checkout
 COMPLETION_MARKER = "RFCA_DECK_COMPLETE"
@@ -52,6 +55,16 @@ def make_environment(engine: str, quote: Callable[[str], str]) -> jinja2.Environ
                              keep_trailing_newline=True, autoescape=False)
     env.filters["q"] = lambda s: Literal(quote(str(s)))
     return env
+
+
+def read_json(path: Path) -> dict:
+    """A JSON file a deck wrote, or a ParseError saying it is missing or malformed."""
+    if not path.exists():
+        raise ParseError(f"{path} is missing: the deck did not write it")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ParseError(f"{path} is malformed: {exc}") from exc
 
 
 def python_literal(s: str) -> str:

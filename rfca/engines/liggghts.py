@@ -17,7 +17,6 @@ geometric and quasi-static, so masses set the path's time scale, not the jammed 
 from __future__ import annotations
 
 import functools
-import json
 import math
 import os
 import re
@@ -31,7 +30,7 @@ import pandas as pd
 from ..errors import EngineNotFound, ParseError
 from ..materials import Material, ModelOptions
 from ..specimen import COARSE, FINE, SpecimenSpec
-from .base import EngineProfile, make_environment
+from .base import EngineProfile, make_environment, read_json
 
 MM = 1e-3
 MPA = 1e6
@@ -176,9 +175,9 @@ class Liggghts:
         packing = pd.DataFrame({"id": df["id"] - 1, "class": df["type"].map(kind),
                                 "x_mm": df["x"] / MM, "y_mm": df["y"] / MM,
                                 "r_mm": df["radius"] / MM})
-        seating = _read_json(workdir / "seating.json")
+        seating = read_json(workdir / "seating.json")
         seating["seating_stop"] = STOPS[seating["seating_stop"]]
-        layers = [_read_json(workdir / f"layer_{k}.json")
+        layers = [read_json(workdir / f"layer_{k}.json")
                   for k in range(len(list(workdir.glob("layer_*.json"))))]
         for layer in layers:
             layer["stop"] = STOPS[layer["stop"]]
@@ -244,15 +243,6 @@ def _read_dump(path: Path) -> pd.DataFrame:
         raise ParseError(f"{path} is malformed: rows of another length than its {len(columns)} columns")
     df = pd.DataFrame(data, columns=columns)
     return df.astype({"id": int, "type": int})
-
-
-def _read_json(path: Path) -> dict:
-    if not path.exists():
-        raise ParseError(f"{path} is missing: the deck did not write it")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ParseError(f"{path} is malformed: {exc}") from exc
 
 
 def _quote(name: str) -> str:

@@ -10,7 +10,6 @@ contact's kn, ks and strengths with the PFC2D form exactly.
 from __future__ import annotations
 
 import functools
-import json
 import math
 import re
 import shutil
@@ -24,7 +23,7 @@ from ..errors import EngineNotFound, ParseError
 from ..materials import Material, ModelOptions
 from ..specimen import (PACKING_FILE, REFERENCE_FINE_FRACTION, SpecimenSpec,
                         perimeter_per_solid_area, read_packing)
-from .base import EngineOutputs, EngineProfile, make_environment, python_literal
+from .base import EngineOutputs, EngineProfile, make_environment, python_literal, read_json
 
 MM = 1e-3
 MPA = 1e6
@@ -124,7 +123,7 @@ class Yade:
     def read_packing(self, workdir: Path) -> tuple[pd.DataFrame, dict]:
         """The compacted packing in mm (the deck writes the engine-neutral file itself), and the
         compaction record."""
-        return read_packing(workdir / PACKING_FILE), _read_json(workdir / "packing.json")
+        return read_packing(workdir / PACKING_FILE), read_json(workdir / "packing.json")
 
     # ---- test stage -----------------------------------------------------------------------
     def test_params(self, run) -> dict:
@@ -178,7 +177,7 @@ class Yade:
                              "cohesion_MPa": df["cohesion_Pa"] / MPA})
 
     def read_outputs(self, workdir: Path) -> EngineOutputs:
-        summary = _read_json(workdir / "summary.json")
+        summary = read_json(workdir / "summary.json")
         contacts = {label: _read_csv(workdir / f"contacts_raw_{label}.csv", "contacts_raw")
                     for label in summary["snapshots"]}
         return EngineOutputs(particles=_read_csv(workdir / "particles.csv", "particles"),
@@ -279,10 +278,3 @@ def _read_csv(path: Path, table: str) -> pd.DataFrame:
     return df
 
 
-def _read_json(path: Path) -> dict:
-    if not path.exists():
-        raise ParseError(f"{path} is missing: the deck did not write it")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ParseError(f"{path} is malformed: {exc}") from exc

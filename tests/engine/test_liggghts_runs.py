@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from rfca import outputs, runner, specimen
@@ -48,7 +49,7 @@ def test_yade_tests_the_liggghts_packing_and_the_run_records_its_stages(uct):
     assert result["stages"] == [{"stage": "specimen", "engine": "liggghts"},
                                 {"stage": "test", "engine": "yade"}]
     assert result["reproducible"]
-    curve = __import__("pandas").read_csv(uct / "curve.csv")
+    curve = pd.read_csv(uct / "curve.csv")
     strain, stress = outputs.loading_branch(curve, "uct")
     i_peak = int(np.argmax(stress))
     assert 0 < i_peak < len(stress) - 1 and stress[-1] < 0.8 * stress[i_peak]   # peaks, softens
