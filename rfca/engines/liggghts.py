@@ -113,7 +113,10 @@ class Liggghts:
                  "cc": m_coarse / 2, "fw": m_fine, "cw": m_coarse}
         p = {"kn": kn, "kt": kn / material.contact_kn_over_ks,
              **{f"gn_{pair}": c["damping_ratio"] * 2 * math.sqrt(kn / m) for pair, m in m_eff.items()}}
-        max_step = c["compaction_step_fraction"] * r_load
+        # the wall's largest step: a fraction of the load-carrying radius (as YADE's), but of no
+        # more than 3 finest radii, or a fast wall squeezes fine discs through itself against
+        # the heavier coarse ones (paper H = 0.3: 1% of its 0.9 mm lost a disc from the box)
+        max_step = c["compaction_step_fraction"] * min(r_load, 3.0 * r_min)
         fill = loose.groupby("layer")["fill_height_mm"].first().to_numpy() * MM
         margin = spec.coarse_diameter_mm[1] * MM
         p.update(
