@@ -102,7 +102,7 @@ PROFILES: dict[str, Profile] = {
         Profile("paper", 50.0, 100.0, 1.0, 0.072, 8,
                 "the paper's geometry: 50 x 100 mm, Table 3 sizes, porosity 0.072 implied by "
                 "Table 2's counts, 8 layers. 10,000-64,000 discs; packed by LIGGGHTS "
-                "(H = 0.7 in 14.5 min on 2 cores, against about 7.5 h with YADE).",
+                "(H = 0.7 in 17 min on 2 cores, against about 7.5 h with YADE).",
                 packer="liggghts"),
     )
 }
