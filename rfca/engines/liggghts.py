@@ -161,7 +161,7 @@ class Liggghts:
         """The decks in order, each with the files that show it finished."""
         layers = sorted(int(n[len("layer_"):-len(".in")]) for n in inputs if n.startswith("layer_"))
         return [*((f"layer_{k}.in", [f"layer_{k}.data", f"layer_{k}.face", f"layer_{k}.json"])
-                  for k in layers), ("seat.in", ["packing.dump", "seating.json", "echo.json"])]
+                  for k in layers), ("seat.in", self.expected_specimen_files())]
 
     def expected_specimen_files(self) -> list[str]:
         return ["packing.dump", "seating.json", "echo.json"]
