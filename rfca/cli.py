@@ -15,19 +15,31 @@ from .errors import RfcaError
 from .runspec import TESTS, LoadingSpec, RunSpec
 
 
-def _layer_progress():
-    """A progress callback that prints each compacted layer and seating chunk with the time
-    elapsed and an estimate of the time left."""
+def _progress():
+    """A progress callback that prints each compacted layer, seating chunk and loading record with
+    the time elapsed and an estimate of the time left."""
     started, first = time.monotonic(), 0
     seating_from = (started, 0)   # (time, seating steps) the seating's rate is measured from
+    loading_from: tuple[float, float] | None = None   # (time, axial strain) of the first loading record
 
     def say(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
     def show(record: dict) -> None:
-        nonlocal started, first, seating_from
+        nonlocal started, first, seating_from, loading_from
         now, stage = time.monotonic(), record.get("stage")
-        if stage == "resumed":
+        if stage == "loading_resumed":
+            say(f"test resumed from an earlier attempt's checkpoint at step {record['steps']}")
+        elif stage == "loading":
+            strain, cap = abs(record["axial_strain"]), record["max_axial_strain"]
+            loading_from = loading_from or (now, strain)
+            t0, e0 = loading_from
+            left = (now - t0) / (strain - e0) * (cap - strain) if strain > e0 else math.nan
+            say(f"loading: step {record['steps']}, axial strain {100 * strain:.3f}%, load "
+                f"{record['load_Pa'] / 1e6:.3f} MPa (peak so far {record['peak_Pa'] / 1e6:.3f}); it "
+                f"stops on the post-peak drop or at {100 * cap:.1f}% strain: at most "
+                f"{left / 60:.1f} min left")
+        elif stage == "resumed":
             started, first = now, record["layer"]
             seated = record.get("seating_steps")
             seating_from = (now, seated or 0)
@@ -65,11 +77,13 @@ def _specimen_spec(args: argparse.Namespace) -> specimen.SpecimenSpec:
 
 def _run(args: argparse.Namespace) -> int:
     spec = _specimen_spec(args)
-    optional = {"strain_rate_per_s": args.strain_rate, "vtk_every": args.vtk_every}
+    optional = {"strain_rate_per_s": args.strain_rate, "vtk_every": args.vtk_every,
+                "density_scaling": args.density_scaling, "fast_rate_factor": args.fast_rate_factor,
+                "post_peak_drop": args.post_peak_drop}
     loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
                           **{k: v for k, v in optional.items() if v is not None})
     run_spec = RunSpec(specimen=spec, loading=loading, timeout_s=args.timeout)
-    result = runner.run(run_spec, Path(args.out), progress=_layer_progress(),
+    result = runner.run(run_spec, Path(args.out), progress=_progress(),
                         specimen_dir=Path(args.specimen) if args.specimen else None)
     keys = ("status", "E_MPa", "E_R2", "peak_MPa", "axial_strain_at_peak", "n_particles",
             "porosity", "n_bonds_initial", "n_bonds_broken", "coordination_number",
@@ -84,7 +98,7 @@ def _specimen(args: argparse.Namespace) -> int:
     threads = args.threads or get_engine(spec.packer).default_threads(
         sum(specimen.particle_counts(spec)))
     summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout,
-                                      progress=_layer_progress(), threads=threads)
+                                      progress=_progress(), threads=threads)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
     from . import report
     print(f"drew {report.specimen_figure(Path(args.out), args.H)}")
@@ -222,7 +236,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES))
     run.add_argument("--seed", type=int, default=1)
     run.add_argument("--packer", default=None, choices=specimen.PACKERS, help=PACKER_HELP)
-    run.add_argument("--strain-rate", type=float, default=None, help="axial strain rate, 1/s")
+    run.add_argument("--strain-rate", type=float, default=None,
+                     help=f"axial strain rate, 1/s (default {LoadingSpec.strain_rate_per_s})")
+    run.add_argument("--density-scaling", type=float, default=None,
+                     help="loading timestep in multiples of the true-mass one, each disc's inertia "
+                          "scaled to match (1: true masses, the default)")
+    run.add_argument("--fast-rate-factor", type=float, default=None,
+                     help="the platen runs this many times faster until the first bonds break "
+                          "(default 1)")
+    run.add_argument("--post-peak-drop", type=float, default=None,
+                     help="stop once the load has fallen this fraction below its peak "
+                          f"(default {LoadingSpec.post_peak_drop})")
     run.add_argument("--vtk-every", type=int, default=None,
                      help="VTK snapshots (vtk/) every N loading steps besides the contact-table "
                           f"moments; 0: none in between (default {LoadingSpec.vtk_every})")

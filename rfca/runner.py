@@ -349,7 +349,7 @@ def prepare_specimen(spec: SpecimenSpec, out: Path, material: Material | None = 
 
 
 def end_failed_attempt(staging: Path, out: Path, exc: BaseException, record: dict,
-                       progress: Callable[[Path], float]) -> BaseException:
+                       progress: Callable[[Path], float | tuple[float, float]]) -> BaseException:
     """Record why the attempt at ``out`` stopped and put it in place (workspace.end_attempt);
     returns the exception for the caller to raise, an engine or parse failure naming ``out``.
     An unforeseen error is recorded as what it was; Ctrl-C or a kill as 'interrupted'."""
@@ -378,12 +378,23 @@ def reproducibility(packer: Engine, engine: Engine, specimen_summary: dict,
     return {"reproducible": not reasons, "not_reproducible_because": "; ".join(reasons) or None}
 
 
-def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path) -> dict:
-    """Bond, load and parse; writes curve.csv, contacts_<label>.csv, cracks.csv, vtk/, result.json."""
+def run_progress(packer: Engine, engine: Engine) -> Callable[[Path], tuple[float, float]]:
+    """How far an attempt at a run got: its specimen (specimen_progress), then its test stage's
+    newest checkpoint (-inf without one)."""
+    built, names = specimen_progress(packer, "specimen"), engine.checkpoint_files()
+    return lambda attempt: (built(attempt), checkpoint_time(attempt, names))
+
+
+def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path,
+             previous: Sequence[Path] = (), progress: Progress | None = None) -> dict:
+    """Bond, load and parse; writes curve.csv, contacts_<label>.csv, cracks.csv, vtk/, result.json.
+    The test resumes from the newest checkpoint an attempt in ``previous`` saved with the same
+    deck; ``progress`` receives the deck's loading records."""
     files = engine.test_inputs(run)
     write_inputs(workdir, files)
+    resume_checkpoint(workdir, files, engine.checkpoint_files(), previous)
     deck = next(iter(files))
-    seconds = execute(engine.argv(profile, deck), workdir, run.timeout_s)
+    seconds = execute(engine.argv(profile, deck), workdir, run.timeout_s, progress=progress)
     check_outputs(workdir, engine.expected_test_files(), engine.test_params(run))
     raw = engine.read_outputs(workdir)
     cracks = outputs.cracks_table(raw.breaks, raw.particles)
@@ -437,7 +448,8 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
     packer = packer_for(run_spec.specimen, engine)
     if specimen_dir is not None:
         check_built_specimen(run_spec, engine, Path(specimen_dir))
-    previous = [p / "specimen" for p in stopped_attempts(out)]
+    attempts = stopped_attempts(out)   # their specimens and test checkpoints are resumed
+    previous = [p / "specimen" for p in attempts]
     staging = staging_dir(out)
     spec_record = dict(run_spec.to_dict(), run_hash=run_spec.run_hash(), rfca_version=__version__)
     write_text_atomic(staging / SPEC_FILE, json.dumps(spec_record, indent=1, sort_keys=True) + "\n")
@@ -454,7 +466,7 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
         else:
             cached, specimen_s = cached_specimen(run_spec, engine, profile, Path(specimen_cache))
             shutil.copytree(cached, staging / "specimen")
-        result = run_test(run_spec, engine, profile, staging)
+        result = run_test(run_spec, engine, profile, staging, attempts, progress)
         result.update(reproducibility(
             packer, engine, json.loads((staging / "specimen" / SPECIMEN_SUMMARY).read_text())))
         result["stages"] = [{"stage": stage, "engine": name} for stage, name in stages(run_spec)]
@@ -467,6 +479,6 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
         write_json_atomic(staging / "result.json", without_nan(result))
     except BaseException as exc:
         raise end_failed_attempt(staging, out, exc, {"run_hash": run_spec.run_hash()},
-                                 specimen_progress(packer, "specimen"))
+                                 run_progress(packer, engine))
     end_attempt(staging, out, {"status": "done", "run_hash": run_spec.run_hash()})
     return result

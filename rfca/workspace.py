@@ -154,7 +154,7 @@ def checkpoint_time(directory: Path, names: Sequence[str]) -> float:
 
 
 def end_attempt(staging: Path, final: Path, status: dict,
-                progress: Callable[[Path], float] | None = None) -> None:
+                progress: Callable[[Path], float | tuple[float, float]] | None = None) -> None:
     """Record how the attempt in ``staging`` ended, move it into place at ``final`` and remove
     what stopped attempts left beside it. ``progress`` measures how far an attempt got: one that
     did not finish and got less far than another stopped attempt (interrupted before it had

@@ -134,7 +134,8 @@ class Engine(Protocol):
     def expected_specimen_files(self) -> list[str]: ...
 
     def checkpoint_files(self) -> list[str]:
-        """Files the specimen deck writes after each layer and resumes from when they exist."""
+        """Files a deck (the specimen's or the test's, each in its own directory) writes at its
+        checkpoints and resumes from when they exist."""
         ...
 
     def expected_test_files(self) -> list[str]: ...

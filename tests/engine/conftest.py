@@ -11,6 +11,7 @@ from rfca.runspec import LoadingSpec, RunSpec
 
 SPEC = specimen.profile("tiny").specimen(0.3, seed=1)
 BASE_RATE = LoadingSpec(test="uct").strain_rate_per_s
+FAST = {"density_scaling": 4.0, "fast_rate_factor": 2.0}
 
 
 def _tiny(h: float, loading: LoadingSpec) -> RunSpec:
@@ -23,6 +24,10 @@ RUNS = {
     "uct_no_vtk": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct", vtk_every=0)),
     "uct_half_rate": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct",
                                                                 strain_rate_per_s=BASE_RATE / 2)),
+    # fewer steps: density scaling and a fast start, and the same at half the rate
+    "uct_fast": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct", **FAST)),
+    "uct_fast_half_rate": RunSpec(specimen=SPEC, loading=LoadingSpec(
+        test="uct", strain_rate_per_s=BASE_RATE / 2, **FAST)),
     "triaxial": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.2)),
     "triaxial_0": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.0)),
     "triaxial_0.4": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.4)),

@@ -239,6 +239,49 @@ def test_loading_is_quasi_static(runs):
     assert base["inertial_number_max"] < 1e-3
 
 
+def test_density_scaling_and_a_fast_start_cut_the_steps_and_stay_quasi_static(runs):
+    """The certification of docs/methods.md: peak and modulus within 2% of the same settings at
+    half the rate, the inertial number (with the scaled inertia) below 1e-3, in far fewer steps;
+    the platen slows to the test's rate once bonds break, well before the peak."""
+    _, base, _, _ = load(runs["uct"], "uct")
+    curve, fast, strain, _ = load(runs["uct_fast"], "uct")
+    _, half, _, _ = load(runs["uct_fast_half_rate"], "uct")
+    assert abs(half["peak_MPa"] / fast["peak_MPa"] - 1) < 0.02
+    assert abs(half["E_MPa"] / fast["E_MPa"] - 1) < 0.02
+    assert fast["inertial_number_max"] < 1e-3
+    assert fast["steps"] < base["steps"] / 3
+    summary = json.loads((runs["uct_fast"] / "summary.json").read_text())
+    assert summary["density_scaling"] == 4.0
+    assert 0 < summary["rate_switch_axial_strain"] < fast["axial_strain_at_peak"]
+
+
+def test_an_interrupted_test_resumes_from_its_last_checkpoint_to_the_same_bytes(runs, tmp_path,
+                                                                                monkeypatch):
+    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    out = tmp_path / "uct"
+    every = yade.CONTROLS["checkpoint_records"] * yade.CONTROLS["record_interval"]
+
+    def stop_after_a_checkpoint(record):
+        if record.get("stage") == "loading" and record["steps"] > every:
+            raise Interrupted
+
+    with pytest.raises(Interrupted):
+        runner.run(RUNS["uct"], out, progress=stop_after_a_checkpoint)
+    assert read_status(out)["reason"].startswith("Interrupted")
+    assert (out / "checkpoint.yade.gz").exists()
+    records = []
+    result = runner.run(RUNS["uct"], out, progress=records.append)
+    assert records[0]["stage"] == "loading_resumed" and records[0]["steps"] >= every
+    assert all(r["steps"] > records[0]["steps"] for r in records[1:])   # no step run twice
+    assert not (out / "checkpoint.yade.gz").exists()   # a finished test carries no checkpoint
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed_at_iter"] == records[0]["steps"]
+    # the same curve and contacts, to the byte, as a test never interrupted
+    for name in ("curve.csv", "contacts_peak.csv", "cracks.csv"):
+        assert (out / name).read_bytes() == (runs["uct"] / name).read_bytes()
+    assert result["reproducible"]
+
+
 def _listening_ports(proc_net: str) -> set[int]:
     ports = set()
     for name in ("tcp", "tcp6"):

@@ -13,6 +13,7 @@ import pytest
 
 from rfca import campaign, diagnose, effects
 from rfca.errors import InputError
+from rfca.runspec import state_hash
 
 BASE = Path(__file__).resolve().parents[2] / "campaigns" / "diagnose_tiny.toml"
 SEED_SCATTER = 0.12      # relative, per run: a tiny specimen's
@@ -48,7 +49,10 @@ def stand_in(spec) -> dict[str, float]:
     rng = np.random.default_rng([UNIVERSE[0], seed, round(1000 * h), len(t),
                                  round(10 * spec.loading.sigma3_MPa)])
     shared = SEED_SCATTER * rng.standard_normal(2)
-    chaos = CHAOS * np.random.default_rng(int(spec.run_hash(), 16) % 2**32).standard_normal(2)
+    # seeded by the run's parameters without the deck digests: editing deck code leaves it alone
+    point = spec.to_dict()
+    point.pop("timeout_s")
+    chaos = CHAOS * np.random.default_rng(int(state_hash(point), 16) % 2**32).standard_normal(2)
     return {"peak_MPa": (1.0 if t == "uct" else 0.12 if t == "tension" else 2.4)
             * math.exp(log_peak + shared[0] + chaos[0]),
             "E_gauge_MPa": 350.0 * math.exp(log_e + shared[1] + chaos[1])}

@@ -250,11 +250,11 @@ def test_errors_survive_the_trip_to_another_process():
     assert str(bad) == str(InputError("sigma3_MPa", -1, "[0, 0.8] MPa", "c.toml"))
 
 
-def test_build_progress_names_layers_and_seating_with_estimates(monkeypatch, capsys):
+def test_build_progress_names_layers_seating_and_loading_with_estimates(monkeypatch, capsys):
     from rfca import cli
-    clock = iter([0.0, 600.0, 1500.0, 2100.0, 2400.0, 3000.0])   # seconds
+    clock = iter([0.0, 600.0, 1500.0, 2100.0, 2400.0, 3000.0, 3600.0, 4200.0])   # seconds
     monkeypatch.setattr(cli.time, "monotonic", lambda: next(clock))
-    show = cli._layer_progress()
+    show = cli._progress()
     show({"stage": "compaction", "layer": 1, "layers": 2})
     show({"stage": "compaction", "layer": 2, "layers": 2})
     seat = {"stage": "seating", "max_steps": 40000, "wall_stress_Pa": 8e4, "seating_stress_Pa": 5e4}
@@ -270,6 +270,14 @@ def test_build_progress_names_layers_and_seating_with_estimates(monkeypatch, cap
                         "or after 40000 steps: at most 90.0 min left)")
     assert lines[3] == "resumed from an earlier attempt after layer 2/2 and 4000 seating steps"
     assert lines[4].endswith("at most 80.0 min left)")   # rate since the resume: 4,000 in 10 min
+    load = {"stage": "loading", "load_Pa": 1.2e6, "peak_Pa": 1.3e6, "max_axial_strain": 0.05}
+    show({**load, "steps": 20001, "axial_strain": 0.002})
+    show({**load, "steps": 40001, "axial_strain": 0.004})
+    lines = capsys.readouterr().err.splitlines()
+    # 0.2% strain in 10 min: the 4.6% left to the strain cap take at most 230 min
+    assert lines[1] == ("loading: step 40001, axial strain 0.400%, load 1.200 MPa (peak so far "
+                        "1.300); it stops on the post-peak drop or at 5.0% strain: at most "
+                        "230.0 min left")
 
 
 def test_a_specimen_finished_by_a_failed_run_is_reused_and_kept(tmp_path):

@@ -7,6 +7,7 @@
 import csv
 import json
 import math
+import os
 import sys
 
 P = {
@@ -136,6 +137,28 @@ def check_finite(*values):
         sys.exit(3)
 
 
+# A checkpoint is the whole simulation with the deck's own state (JSON in its O.tags) in one file;
+# a rerun in the same directory resumes from it. A deck goes on from the reloaded checkpoint after
+# every save, as a resumed one does, so both give the same bytes: O.save keeps neither the
+# collider's sorted bounds (nor the potential contacts they found) nor the last step's forces, so
+# a run that went on from its memory would order its contacts, and sum their forces, otherwise.
+CHECKPOINT, STATE_TAG = 'checkpoint.yade.gz', 'rfca_checkpoint'
+
+
+def save_checkpoint(state):
+    """Save the simulation with ``state`` inside it, atomically: a kill mid-save leaves the last
+    checkpoint whole, and the state never belongs to another save."""
+    O.tags[STATE_TAG] = json.dumps(state)
+    O.save('tmp-' + CHECKPOINT)
+    os.replace('tmp-' + CHECKPOINT, CHECKPOINT)
+
+
+def load_checkpoint():
+    """Load the checkpoint's simulation (bodies, contacts, labelled engines); returns its state."""
+    O.load(CHECKPOINT)
+    return json.loads(O.tags[STATE_TAG])
+
+
 def disc_ids():
     return [b.id for b in O.bodies if isinstance(b.shape, Sphere)]
 
@@ -146,18 +169,12 @@ def disc_ids():
 # below it reaches the target porosity, or the wall stress reaches the compaction cap. Contacts are
 # frictionless, unbonded and softer (compaction_stiffness_factor) while compacting, so the packing
 # can densify in few steps; the true stiffness is restored before the packing is seated.
-# After each layer, and every seating_checkpoint_steps of the seating, the whole simulation is
-# saved with the deck's own state in one file (checkpoint.yade.gz, the state in its O.tags); a
-# rerun in the same directory resumes from there. A resumed build equals an uninterrupted one to
-# the byte because both continue from the reloaded checkpoint: O.save keeps neither the
-# collider's sorted bounds (nor the potential contacts they found) nor the last step's forces, so
-# a run that went on from its memory would order its contacts, and sum their forces, otherwise.
-import os
+# After each layer, and every seating_checkpoint_steps of the seating, the build checkpoints
+# (save_checkpoint): a resumed build equals an uninterrupted one to the byte.
 import time
 W = P['width_m']
 loose = read_csv('loose.csv')
 layers = sorted({int(row['layer']) for row in loose})
-CHECKPOINT, STATE_TAG = 'checkpoint.yade.gz', 'rfca_checkpoint'
 checkpoint_timing = {'checkpoints': 0, 'checkpoint_wall_s': 0.0, 'started': time.time()}
 
 
@@ -188,8 +205,7 @@ def resume():
     """Continue from the checkpoint: the simulation (bodies, contacts, materials as soft or stiff
     as saved, labelled engines) and the deck's own state, which this sets as globals."""
     global materials, top, solid_area, layer_log, seating_steps, threads
-    O.load(CHECKPOINT)
-    saved = json.loads(O.tags[STATE_TAG])
+    saved = load_checkpoint()
     threads = max(saved['threads'], O.numThreads)   # the most any part of the build ran on
     materials = {FINE: saved['materials'][0], COARSE: saved['materials'][1]}
     top = saved['top']
@@ -199,16 +215,13 @@ def resume():
 
 
 def checkpoint():
-    """Save the simulation with the deck's state inside it, atomically (a kill mid-save leaves the
-    last checkpoint whole, and the state never belongs to another save), then go on from the
-    reloaded file exactly as a rerun would."""
+    """Save the simulation with the deck's state, then go on from the reloaded file exactly as a
+    rerun would."""
     started = time.time()
-    O.tags[STATE_TAG] = json.dumps({
+    save_checkpoint({
         'layer_log': layer_log, 'solid_area': solid_area, 'top': top, 'dt': O.dt,
         'target_dt': stepper.targetDt, 'materials': [materials[FINE], materials[COARSE]],
         'seating_steps': seating_steps, 'threads': threads})
-    O.save('tmp-' + CHECKPOINT)
-    os.replace('tmp-' + CHECKPOINT, CHECKPOINT)
     resume()
     checkpoint_timing['checkpoints'] += 1
     checkpoint_timing['checkpoint_wall_s'] += time.time() - started
