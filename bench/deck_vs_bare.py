@@ -1,12 +1,15 @@
-"""Benchmark: particle-steps per second of rfca's generated UCT deck against a bare YADE script
-with the same discs, bonds and engines, run side by side in one invocation (ratio, not seconds:
-these machines are noisy). Also reports steps and wall time of the run itself.
+"""Benchmark: particle-steps per second of rfca's generated UCT deck against two bare YADE
+scripts run side by side in one invocation (ratios, not seconds: these machines are noisy): one
+with the same discs, bonds and engines (bare_uct.py), and issue 14's baseline, a bonded square
+lattice of as many equal discs (bare_lattice.py). The deck's rate is its loading loop's (steps
+over the loop's wall time, recording included); bonding and set-up are reported apart.
 
     .venv/bin/python bench/deck_vs_bare.py [--profile quick] [--repeats 2]
-    .venv/bin/python bench/deck_vs_bare.py --profile paper --specimen DIR --max-strain 2e-4
+    .venv/bin/python bench/deck_vs_bare.py --profile paper --specimen DIR --max-strain 1e-4 --strain-rate 2
 
 A paper-size specimen (28,000-64,000 discs, built beforehand with ``rfca specimen``) is loaded only
-to ``--max-strain``: the stepping rate is what is compared, not the test's outcome.
+to ``--max-strain`` (at ``--strain-rate``, to take fewer steps): the stepping rate is what is
+compared, not the test's outcome.
 """
 from __future__ import annotations
 
@@ -33,18 +36,18 @@ def deck_rate(run_dir: Path) -> tuple[float, dict]:
     subprocess.run(argv, cwd=run_dir, check=True, capture_output=True)
     wall = time.time() - t0
     summary = json.loads((run_dir / "summary.json").read_text())
-    result = json.loads((run_dir / "result.json").read_text())
-    n = result["n_particles"]
-    return n * summary["steps"] / summary["wall_time_s"], {"steps": summary["steps"],
-                                                         "deck_wall_s": summary["wall_time_s"],
-                                                         "process_wall_s": wall, "n": n}
+    n = json.loads((run_dir / "result.json").read_text())["n_particles"]
+    return n * summary["loading_steps"] / summary["loading_wall_s"], {
+        "steps": summary["loading_steps"], "loading_wall_s": summary["loading_wall_s"],
+        "set_up_s": summary["wall_time_s"] - summary["loading_wall_s"], "process_wall_s": wall,
+        "n": n}
 
 
-def bare_rate(run_dir: Path, steps: int) -> float:
+def bare_rate(run_dir: Path, script: str, *args: int) -> float:
     engine = Yade()
-    (run_dir / "bare_uct.py").write_text((HERE / "bare_uct.py").read_text())
-    out = subprocess.run(engine.argv(engine.profile(), "bare_uct.py") + [str(steps)], cwd=run_dir,
-                         check=True, capture_output=True, text=True).stdout
+    (run_dir / script).write_text((HERE / script).read_text())
+    out = subprocess.run(engine.argv(engine.profile(), script) + [str(a) for a in args],
+                         cwd=run_dir, check=True, capture_output=True, text=True).stdout
     r = json.loads(re.search(r"BARE_RESULT (.*)", out).group(1))
     return r["n_particles"] * r["steps"] / r["seconds"]
 
@@ -58,10 +61,13 @@ def main() -> None:
     parser.add_argument("--specimen", default=None, help="a specimen directory built beforehand")
     parser.add_argument("--max-strain", type=float, default=None,
                         help="stop the loading at this axial strain (large specimens)")
+    parser.add_argument("--strain-rate", type=float, default=None, help="1/s")
     args = parser.parse_args()
     run_dir = Path(tempfile.mkdtemp(prefix="rfca-bench-")) / "uct"
     packer = {"packer": args.packer} if args.packer else {}
     stop = {"max_axial_strain": args.max_strain} if args.max_strain else {}
+    if args.strain_rate:
+        stop["strain_rate_per_s"] = args.strain_rate
     spec = RunSpec(specimen=specimen.profile(args.profile).specimen(args.H, **packer),
                    loading=LoadingSpec(test="uct", **stop))
     t0 = time.time()
@@ -72,12 +78,17 @@ def main() -> None:
     ratios = []
     for _ in range(args.repeats):
         deck, info = deck_rate(run_dir)
-        bare = bare_rate(run_dir, info["steps"])
-        ratios.append(deck / bare)
-        print(f"deck {deck / 1e6:.3f} M particle-steps/s, bare {bare / 1e6:.3f} M particle-steps/s, "
-              f"ratio {deck / bare:.3f}")
-    print(f"ratio deck / bare (median of {len(ratios)}): {sorted(ratios)[len(ratios) // 2]:.3f} "
-          f"(target >= 0.9); total bench time {time.time() - t0:.0f} s")
+        bare = bare_rate(run_dir, "bare_uct.py", info["steps"])
+        lattice = bare_rate(run_dir, "bare_lattice.py", info["n"], info["steps"])
+        ratios.append((deck / bare, deck / lattice))
+        print(f"deck {deck / 1e6:.3f} M particle-steps/s (set-up {info['set_up_s']:.0f} s, "
+              f"{info['steps']} loading steps in {info['loading_wall_s']:.0f} s), bare "
+              f"{bare / 1e6:.3f}, lattice {lattice / 1e6:.3f}: ratios {deck / bare:.3f}, "
+              f"{deck / lattice:.3f}")
+    mid = len(ratios) // 2
+    print(f"ratio deck / bare (median of {len(ratios)}): {sorted(r[0] for r in ratios)[mid]:.3f} "
+          f"(target >= 0.9); deck / lattice: {sorted(r[1] for r in ratios)[mid]:.3f}; "
+          f"total bench time {time.time() - t0:.0f} s")
 
 
 if __name__ == "__main__":

@@ -542,6 +542,11 @@ else:
     walls['left'] = add_wall((X_LO - WALL_HALF, Y_MID, 0), (WALL_HALF, H0, WALL_HALF), wall_material)
     walls['right'] = add_wall((X_HI + WALL_HALF, Y_MID, 0), (WALL_HALF, H0, WALL_HALF), wall_material)
 
+    # Discs take their ids in spatial order (bands four finest radii tall, each left to right), so
+    # that touching discs lie near each other in memory: a 28,000-disc paper specimen stepped 1.5
+    # times faster so than in the packing's order (docs/methods.md).
+    band = 4.0 * min(float(row['r_m']) for row in packing)
+    packing.sort(key=lambda row: (int((float(row['y_m']) - Y_LO) // band), float(row['x_m'])))
     first_disc = len(O.bodies)
     for row in packing:
         add_disc(float(row['x_m']), float(row['y_m']), float(row['r_m']), materials[int(row['class'])])
