@@ -1,19 +1,24 @@
-# The baseline of issue 14's facts, for bench/deck_vs_bare.py: a bonded square lattice of N equal
-# discs (CohFrictMat, ScGeom6D, CohFrictPhys, CohesionMoment, local damping 0.7; four bonds per
-# inner disc) between two platens, the top one moving down, stepped STEPS times in one
-# O.run(n, True) with nothing recorded. Usage: yade -n -x bare_lattice.py N STEPS
+# The baseline of issue 14's facts, for bench/deck_vs_bare.py: a bonded lattice of N equal discs
+# (CohFrictMat, ScGeom6D, CohFrictPhys, CohesionMoment, local damping 0.7), square (four bonds per
+# inner disc) or hexagonal (six), between two platens, the top one moving down, stepped STEPS
+# times in one O.run(n, True) with nothing recorded.
+# Usage: yade -n -x bare_lattice.py N STEPS [square|hex]
 import json, math, sys, time
 
 n, steps = int(sys.argv[1]), int(sys.argv[2])
+hexagonal = len(sys.argv) > 3 and sys.argv[3] == 'hex'
 side, r = int(math.ceil(math.sqrt(n))), 1.25e-4   # the paper's fine radius
+pitch = math.sqrt(3) * r if hexagonal else 2 * r   # between rows
 disc = O.materials.append(CohFrictMat(young=1e8, poisson=0.5, frictionAngle=0.5, density=2650,
                                       isCohesive=True, normalCohesion=1e6, shearCohesion=1e6))
 wall = O.materials.append(CohFrictMat(young=1e8, poisson=0.5, frictionAngle=0, isCohesive=False))
 for k in range(n):
-    b = utils.sphere(((2 * (k % side) + 1) * r, (2 * (k // side) + 1) * r, 0), r, material=disc)
+    row = k // side
+    shift = r if hexagonal and row % 2 else 0.0
+    b = utils.sphere(((2 * (k % side) + 1) * r + shift, r + row * pitch, 0), r, material=disc)
     b.state.blockedDOFs = 'zXY'
     O.bodies.append(b)
-width, height = 2 * r * side, 2 * r * math.ceil(n / side)
+width, height = 2 * r * side + r, 2 * r + pitch * (math.ceil(n / side) - 1)
 O.bodies.append(utils.box((width / 2, -r, 0), (width, r, r), fixed=True, material=wall))
 top = O.bodies.append(utils.box((width / 2, height + r, 0), (width, r, r), fixed=True, material=wall))
 O.engines = [ForceResetter(), InsertionSortCollider([Bo1_Sphere_Aabb(aabbEnlargeFactor=1.01), Bo1_Box_Aabb()]),

@@ -5,7 +5,7 @@ import csv, json, math, sys, time
 
 steps = int(sys.argv[1])
 P = json.load(open('echo.json'))
-rows = list(csv.DictReader(open('specimen/packing.csv')))
+rows = list(csv.DictReader(open('particles.csv')))   # the deck's discs, in its id order
 common = dict(poisson=P['ks_over_kn'], frictionAngle=P['friction_rad'], density=P['density_kg_m3'],
               isCohesive=True)
 # YADE's own bond strengths (cohesion * min(R)^2), scaled to the same bond forces for mean radii

@@ -79,16 +79,19 @@ def main() -> None:
     for _ in range(args.repeats):
         deck, info = deck_rate(run_dir)
         bare = bare_rate(run_dir, "bare_uct.py", info["steps"])
-        lattice = bare_rate(run_dir, "bare_lattice.py", info["n"], info["steps"])
-        ratios.append((deck / bare, deck / lattice))
+        square = bare_rate(run_dir, "bare_lattice.py", info["n"], info["steps"], "square")
+        hexagonal = bare_rate(run_dir, "bare_lattice.py", info["n"], info["steps"], "hex")
+        ratios.append((deck / bare, deck / square, deck / hexagonal))
         print(f"deck {deck / 1e6:.3f} M particle-steps/s (set-up {info['set_up_s']:.0f} s, "
               f"{info['steps']} loading steps in {info['loading_wall_s']:.0f} s), bare "
-              f"{bare / 1e6:.3f}, lattice {lattice / 1e6:.3f}: ratios {deck / bare:.3f}, "
-              f"{deck / lattice:.3f}")
+              f"{bare / 1e6:.3f}, square lattice {square / 1e6:.3f}, hexagonal {hexagonal / 1e6:.3f}: "
+              "ratios " + ", ".join(f"{x:.3f}" for x in ratios[-1]))
     mid = len(ratios) // 2
-    print(f"ratio deck / bare (median of {len(ratios)}): {sorted(r[0] for r in ratios)[mid]:.3f} "
-          f"(target >= 0.9); deck / lattice: {sorted(r[1] for r in ratios)[mid]:.3f}; "
-          f"total bench time {time.time() - t0:.0f} s")
+    bonds = 2 * (sum(1 for _ in open(run_dir / "bonds_raw.csv")) - 1) / info["n"]
+    median = [sorted(r[k] for r in ratios)[mid] for k in range(3)]
+    print(f"medians of {len(ratios)}: deck / bare {median[0]:.3f} (target >= 0.9), deck / square "
+          f"lattice (4 bonds per disc) {median[1]:.3f}, deck / hexagonal lattice (6) {median[2]:.3f}; "
+          f"the specimen has {bonds:.2f} bonds per disc; total bench time {time.time() - t0:.0f} s")
 
 
 if __name__ == "__main__":
