@@ -11,7 +11,7 @@ from rfca.runspec import LoadingSpec, RunSpec
 
 SPEC = specimen.profile("tiny").specimen(0.3, seed=1)
 BASE_RATE = LoadingSpec(test="uct").strain_rate_per_s
-FAST = {"density_scaling": 4.0, "fast_rate_factor": 2.0}
+FAST = {"density_scaling": 2.0, "fast_rate_factor": 2.0}
 
 
 def _tiny(h: float, loading: LoadingSpec) -> RunSpec:

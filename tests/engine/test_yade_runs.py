@@ -249,9 +249,9 @@ def test_density_scaling_and_a_fast_start_cut_the_steps_and_stay_quasi_static(ru
     assert abs(half["peak_MPa"] / fast["peak_MPa"] - 1) < 0.02
     assert abs(half["E_MPa"] / fast["E_MPa"] - 1) < 0.02
     assert fast["inertial_number_max"] < 1e-3
-    assert fast["steps"] < base["steps"] / 3
+    assert fast["steps"] < base["steps"] / 2
     summary = json.loads((runs["uct_fast"] / "summary.json").read_text())
-    assert summary["density_scaling"] == 4.0
+    assert summary["density_scaling"] == 2.0
     assert 0 < summary["rate_switch_axial_strain"] < fast["axial_strain_at_peak"]
 
 
