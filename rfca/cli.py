@@ -89,6 +89,8 @@ def _run(args: argparse.Namespace) -> int:
             "porosity", "n_bonds_initial", "n_bonds_broken", "coordination_number",
             "inertial_number_max", "steps", "wall_time_s", "reproducible")
     print(json.dumps({k: result.get(k) for k in keys}, indent=1))
+    from . import report
+    print("drew " + ", ".join(str(p) for p in report.run_figures(Path(args.out))))
     print(f"run directory: {args.out}")
     return 0
 

@@ -105,6 +105,22 @@ def specimen_figure(specimen_dir: Path, fine_fraction: float) -> Path:
     return path
 
 
+def run_figures(run_dir: Path) -> list[Path]:
+    """Draw one finished run: its curve (``curve.png``) and its broken bonds (``cracks.png``)."""
+    result = json.loads((run_dir / "result.json").read_text())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    cracks = pd.read_csv(run_dir / "cracks.csv")
+    size = (summary["width_m"] * 1e3, summary["height_m"] * 1e3)
+    fast = json.loads((run_dir / "spec.json").read_text())["loading"]["fast_rate_factor"] > 1
+    drawn = {"curve.png": figures.run_curve(pd.read_csv(run_dir / "curve.csv"), result, summary, fast),
+             "cracks.png": figures.crack_maps({result["fine_fraction"]: (
+                 cracks, crack_stats.macro_crack(cracks, *size), size)})}
+    for name, fig in drawn.items():
+        fig.savefig(run_dir / name, dpi=150, bbox_inches="tight")
+        figures.plt.close(fig)
+    return [run_dir / name for name in drawn]
+
+
 def build(campaign_dir: Path, lab_csv: Path | None = None,
           conversion: measured.Conversion | None = None) -> Path:
     """Write campaign_dir/report/index.html and its figures and tables; returns the page's path.

@@ -86,6 +86,28 @@ def specimen_check(h: float, packing: pd.DataFrame, summary: dict):
     return fig
 
 
+def run_curve(curve: pd.DataFrame, result: dict, summary: dict, fast_start: bool):
+    """One run's curve: the load against the platen and the gauge strain, the peak and the
+    moduli, and where the platen slowed from its fast start (if it had one)."""
+    load = curve["deviator_MPa"].abs()
+    fig, ax = plt.subplots(figsize=(5.2, 4))
+    ax.plot(curve["axial_strain"].abs() * 100, load, color="#1f77b4", lw=1.2,
+            label=f"platen or grip strain (E = {result['E_MPa']:.0f} MPa)")
+    ax.plot(curve["axial_strain_gauge"].abs() * 100, load, color="#ff7f0e", lw=1.0,
+            label=f"gauge strain (E = {result['E_gauge_MPa']:.0f} MPa)")
+    i = int(np.argmax(load.to_numpy()))
+    ax.plot(abs(curve["axial_strain"].iloc[i]) * 100, load.iloc[i], "o", color="k", ms=5,
+            label=f"peak {result['peak_MPa']:.3f} MPa")
+    if fast_start and summary.get("rate_switch_axial_strain") is not None:
+        ax.axvline(abs(summary["rate_switch_axial_strain"]) * 100, color="0.5", ls=":", lw=1,
+                   label="platen slows (bonds break)")
+    ax.set_title(f"{result['test']} H = {result['fine_fraction']:g}, {result['n_particles']} discs, "
+                 f"{result['steps']} steps", fontsize=9)
+    _finish(ax, "axial strain (%)", "load (MPa)", legend=True)
+    fig.tight_layout()
+    return fig
+
+
 def stress_strain(curves: pd.DataFrame, table: pd.DataFrame):
     """Fig. 6: deviator against axial strain by H, one panel per sigma3, peaks marked."""
     tri = curves[curves["test"] == "triaxial"]

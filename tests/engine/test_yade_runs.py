@@ -255,6 +255,12 @@ def test_density_scaling_and_a_fast_start_cut_the_steps_and_stay_quasi_static(ru
     assert 0 < summary["rate_switch_axial_strain"] < fast["axial_strain_at_peak"]
 
 
+def test_a_run_is_drawn_with_its_curve_and_its_cracks(runs):
+    paths = report.run_figures(runs["uct_fast"])
+    assert [p.name for p in paths] == ["curve.png", "cracks.png"]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
+
+
 def test_an_interrupted_test_resumes_from_its_last_checkpoint_to_the_same_bytes(runs, tmp_path,
                                                                                 monkeypatch):
     monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
