@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import statistics
 import subprocess
 import tempfile
 import time
@@ -86,9 +87,8 @@ def main() -> None:
               f"{info['steps']} loading steps in {info['loading_wall_s']:.0f} s), bare "
               f"{bare / 1e6:.3f}, square lattice {square / 1e6:.3f}, hexagonal {hexagonal / 1e6:.3f}: "
               "ratios " + ", ".join(f"{x:.3f}" for x in ratios[-1]))
-    mid = len(ratios) // 2
     bonds = 2 * (sum(1 for _ in open(run_dir / "bonds_raw.csv")) - 1) / info["n"]
-    median = [sorted(r[k] for r in ratios)[mid] for k in range(3)]
+    median = [statistics.median(r[k] for r in ratios) for k in range(3)]
     print(f"medians of {len(ratios)}: deck / bare {median[0]:.3f} (target >= 0.9), deck / square "
           f"lattice (4 bonds per disc) {median[1]:.3f}, deck / hexagonal lattice (6) {median[2]:.3f}; "
           f"the specimen has {bonds:.2f} bonds per disc; total bench time {time.time() - t0:.0f} s")
