@@ -105,16 +105,21 @@ def specimen_figure(specimen_dir: Path, fine_fraction: float) -> Path:
     return path
 
 
+def crack_map(run_dir: Path) -> tuple[pd.DataFrame, dict, tuple[float, float]]:
+    """A run's broken bonds, its macro-crack and the specimen's size in mm (figures.crack_maps)."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    cracks = pd.read_csv(run_dir / "cracks.csv")
+    size = (summary["width_m"] * 1e3, summary["height_m"] * 1e3)
+    return cracks, crack_stats.macro_crack(cracks, *size), size
+
+
 def run_figures(run_dir: Path) -> list[Path]:
     """Draw one finished run: its curve (``curve.png``) and its broken bonds (``cracks.png``)."""
     result = json.loads((run_dir / "result.json").read_text())
     summary = json.loads((run_dir / "summary.json").read_text())
-    cracks = pd.read_csv(run_dir / "cracks.csv")
-    size = (summary["width_m"] * 1e3, summary["height_m"] * 1e3)
     fast = json.loads((run_dir / "spec.json").read_text())["loading"]["fast_rate_factor"] > 1
     drawn = {"curve.png": figures.run_curve(pd.read_csv(run_dir / "curve.csv"), result, summary, fast),
-             "cracks.png": figures.crack_maps({result["fine_fraction"]: (
-                 cracks, crack_stats.macro_crack(cracks, *size), size)})}
+             "cracks.png": figures.crack_maps({result["fine_fraction"]: crack_map(run_dir)})}
     for name, fig in drawn.items():
         fig.savefig(run_dir / name, dpi=150, bbox_inches="tight")
         figures.plt.close(fig)
@@ -172,11 +177,7 @@ def build(campaign_dir: Path, lab_csv: Path | None = None,
         networks[h] = (snapshot, packings[h], "0.5 MPa" if label == SNAPSHOT_LEVEL else "at peak")
         stats.append(dict(fine_fraction=h, snapshot=networks[h][2],
                           **contact_stats.contact_statistics(snapshot, len(particles))))
-        summary = json.loads((d / "summary.json").read_text())
-        cracks = pd.read_csv(d / "cracks.csv")
-        size = (summary["width_m"] * 1e3, summary["height_m"] * 1e3)
-        macro = crack_stats.macro_crack(cracks, *size)
-        maps[h] = (cracks, macro, size)
+        maps[h] = crack_map(d)
 
     if packings:
         figs.append(_figure_block(figures.specimens(packings), "specimens", out,
