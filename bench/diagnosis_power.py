@@ -85,11 +85,12 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int,
     sd = np.sqrt(2 * seed_var / k + NOISE**2)
     rng = np.random.default_rng(0)
     n_par = len(problem.parameters)
+    analytic = diagnose.detectability(problem, s, sizes)
     curve = {}
     for j, e in enumerate([None, *problem.effects]):
         col = np.zeros(len(sd)) if e is None else s.A[:, n_par + j - 1]
         for size in ([0.0] if e is None else sizes):
-            t = 0.0 if e is None else np.log1p(size) / np.abs(col).max()
+            t = 0.0 if e is None else diagnose.size_strength(s, n_par + j - 1, size)
             lo, hi = s.bounds_of(n_par + j - 1) if e is not None else (0, 0)
             if e is not None and not (lo <= t <= hi or lo <= -t <= hi):
                 continue
@@ -106,9 +107,12 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int,
                           "value": None if e is None else e.at_strength(t * e.strength(e.probe)),
                           "named_rate": float(np.mean([n == right for n in named])),
                           "wrong_rate": float(np.mean([n not in (None, right) for n in named])),
-                          "trials": trials}
+                          "trials": trials,
+                          # the likelihood-ratio test's power on the surrogate (an upper bound)
+                          "analytic_power": None if e is None
+                          else analytic[e.name]["power"][f"{size:g}"]}
             print(key, curve[key], flush=True)
-    return curve
+    return {"curve": curve, "detectability": analytic}
 
 
 def main() -> None:

@@ -56,6 +56,8 @@ SAME_SIGNATURE = 0.95     # |cos| of two signatures (base part projected out) th
 SIGNIFICANT_P = 0.05      # a disagreement row stands out from the noise below this p-value
 SCREEN_STEP = 0.15        # a base parameter's screening step in its unit coordinate
 TRUST_STEPS = 2.0         # how many steps (or probe strengths) from the base a fit may go
+POWER = 0.9               # the power at which an effect's smallest detectable size is given
+SIZE_OF_INTEREST = 0.2    # the effect size (largest relative move of a quantity) power is quoted at
 RESULT_FILE, TOML_FILE = "diagnosis.json", "with_effect.toml"
 STAGES = ("base", "screen", "confirm")
 
@@ -364,8 +366,10 @@ def candidates(problem: Problem, s: Surrogate) -> list[dict]:
         out.append(entry)
     base = out[0]
     absorbed = absorbed_by_base(problem, s)
+    power = detectability(problem, s)
     for c in out[1:]:
         c["absorbed_by_base"] = absorbed[c["effect"]]
+        c["detectability"] = power[c["effect"]]
         lr = max(base["chi2"] - c["chi2"], 0.0)
         p = float(stats.chi2.sf(lr, 1))
         c.update(likelihood_ratio=lr, p_value=p,
@@ -393,6 +397,48 @@ def absorbed_by_base(problem: Problem, s: Surrogate) -> dict[str, float]:
     for j, e in enumerate(problem.effects):
         total = float(cols[:, j] @ cols[:, j])
         out[e.name] = 1.0 - float(left[:, j] @ left[:, j]) / total if total > 0 else 1.0
+    return out
+
+
+def size_strength(s: Surrogate, col: int, size: float) -> float:
+    """The strength at which column ``col`` moves the most affected measured quantity by the
+    relative ``size`` (the effect size of the power figures)."""
+    peak = float(np.abs(s.A[:, col]).max())
+    return math.log1p(size) / peak if peak > 0 else math.inf
+
+
+def detectability(problem: Problem, s: Surrogate,
+                  sizes: tuple[float, ...] = (SIZE_OF_INTEREST,)) -> dict[str, dict]:
+    """Per effect, what the likelihood-ratio test against the base refit can find in these data
+    (an analytic power analysis on the surrogate): the ratio's noncentrality after the base
+    parameters absorb what they can of the effect's signature, at the Bonferroni-corrected
+    level; the power at each of ``sizes``, the smallest size named with POWER probability and
+    whether that lies in the effect's plausible range, and by how much every row's noise variance
+    would have to fall (more seeds, more specimens) for POWER at SIZE_OF_INTEREST. The naming
+    also asks a better held-out score and the reruns' confirmation: these are upper bounds."""
+    from scipy import optimize, stats
+    n_par = len(problem.parameters)
+    _, left = _whitened_residual_columns(problem, s)
+    critical = float(stats.chi2.isf(ALPHA / len(problem.effects), 1))
+    # the noncentrality at which the test rejects with probability POWER
+    needed = optimize.brentq(lambda lam: stats.ncx2.sf(critical, 1, lam) - POWER, 1e-9, 1e4)
+    out = {}
+    for j, e in enumerate(problem.effects):
+        per_strength2 = float(left[:, j] @ left[:, j]) / s.design_effect
+        col = n_par + j
+        lo, hi = s.bounds_of(col)
+
+        def lam(size: float) -> float:
+            return per_strength2 * size_strength(s, col, size) ** 2
+
+        t90 = math.sqrt(needed / per_strength2) if per_strength2 > 0 else math.inf
+        size90 = math.expm1(float(np.abs(s.A[:, col]).max()) * t90) if math.isfinite(t90) else math.inf
+        at = lam(SIZE_OF_INTEREST)
+        out[e.name] = {
+            "power": {f"{x:g}": float(stats.ncx2.sf(critical, 1, lam(x))) for x in sizes},
+            "detectable_size": size90 if math.isfinite(size90) else None,
+            "detectable_within_range": bool(t90 <= max(abs(lo), abs(hi))),
+            "noise_reduction_needed": needed / at if at > 0 else None}
     return out
 
 

@@ -82,12 +82,21 @@ def diagnosis_blocks(summary: dict, out: Path) -> tuple[list[dict], list[dict]]:
                         "refit. Right: held-out gaps from real reruns, before and after")
     keys = ("effect", "value", "unit", "interval_95", "held_out_gap_pct", "score", "score_gain",
             "likelihood_ratio", "p_value_corrected", "significant")
-    rows = pd.DataFrame([{k: c.get(k) for k in keys} for c in summary["candidates"]])
+    rows = pd.DataFrame([{**{k: c.get(k) for k in keys},
+                          "absorbed_by_base": c.get("absorbed_by_base"),
+                          # the smallest effect the test names with 90% power in these data
+                          "detectable_size_pct": None if not c.get("detectability") or
+                          c["detectability"]["detectable_size"] is None
+                          else 100 * c["detectability"]["detectable_size"]}
+                         for c in summary["candidates"]])
     rows["effect"] = rows["effect"].fillna("(base refit)")
     table = _table_block(rows, "diagnosis_candidates", out,
                          f"Candidates, best first: held-out (leave one H out) gap and score "
                          f"(chi2 + 2 per parameter), likelihood ratio against the base refit "
-                         f"and its Bonferroni-corrected p-value; held-out gap from real reruns: "
+                         f"and its Bonferroni-corrected p-value; the share of its signature a "
+                         f"recalibration makes too, and the smallest effect (largest move of a "
+                         f"measured quantity, %) named with 90% power at this noise; held-out "
+                         f"gap from real reruns: "
                          f"{summary['gap_before']:.1f}% before"
                          + (f", {summary['gap_after']:.1f}% after" if summary["gap_after"]
                             is not None else ""))

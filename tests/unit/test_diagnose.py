@@ -202,3 +202,36 @@ def test_the_diagnosis_figure_and_report_section_draw_from_the_record(tmp_path, 
     assert (tmp_path / "diagnosis.png").stat().st_size > 10_000
     assert "fine_stiffness" in tables[0]["html"] and "(base refit)" in tables[0]["html"]
     assert figs[0]["caption"].startswith("Diagnosis: " + s["verdict"])
+    assert "detectable_size_pct" in tables[0]["html"]
+
+
+def test_the_analytic_power_is_the_rate_at_which_the_likelihood_ratio_test_names_the_effect(
+        tmp_path, base):
+    from dataclasses import replace
+    UNIVERSE[0] = 0
+    problem = diagnose.problem_from(twin_file(tmp_path, base, {}, 0), base,
+                                    "binder_dilution,fine_stiffness,platen_friction", None, 4)
+
+    def obs(point, rows=None, tests=None, seeds=None):
+        return diagnose.observe(problem, point, tmp_path, None, tmp_path, rows, tests, seeds)
+
+    # independent rows (design effect 1), so that the test's ratio is exactly chi-square
+    s = replace(diagnose.screen(problem, obs(problem.base_point()), obs), design_effect=1.0)
+    col = len(problem.parameters) + [e.name for e in problem.effects].index("binder_dilution")
+    sizes = (0.0, 0.15, 0.4)
+    analytic = diagnose.detectability(problem, s, sizes)["binder_dilution"]
+    rng = np.random.default_rng(1)
+    for size in sizes:
+        t = diagnose.size_strength(s, col, size)
+        hits = 0
+        for _ in range(150):
+            target = s.base + s.A[:, col] * t + np.sqrt(s.noise) * rng.standard_normal(len(s.base))
+            c = next(c for c in diagnose.candidates(problem, replace(s, target=target))
+                     if c["effect"] == "binder_dilution")
+            hits += c["p_value_corrected"] < diagnose.ALPHA
+        assert hits / 150 == pytest.approx(analytic["power"][f"{size:g}"], abs=0.12), size
+    # more power needs less noise: the reduction asked for is where the power reaches POWER
+    assert analytic["power"]["0.4"] > analytic["power"]["0.15"] > analytic["power"]["0"]
+    size90 = analytic["detectable_size"]
+    assert diagnose.detectability(problem, s, (size90,))["binder_dilution"]["power"][
+        f"{size90:g}"] == pytest.approx(diagnose.POWER, abs=0.01)
