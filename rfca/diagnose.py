@@ -326,6 +326,12 @@ def point_of(problem: Problem, x: np.ndarray, effect: Effect | None) -> dict:
     return point
 
 
+def excess_gap(gap: float, floor: float) -> float:
+    """The part (%) of an RMS gap beyond the noise floor, sqrt(gap^2 - floor^2) (0 below it):
+    what a better model could still remove."""
+    return math.sqrt(max(gap**2 - floor**2, 0.0))
+
+
 def gap_pct(residual: np.ndarray) -> float:
     """RMS relative gap (%) of log residuals."""
     r = residual[np.isfinite(residual)]
@@ -547,8 +553,6 @@ class Diagnosis:
             write_text_atomic(self.out / TOML_FILE, self.toml(named["point"]))
             summary["with_effect"] = {"campaign": TOML_FILE, "point": named["point"]}
         summary.update(runs=len(runs), planned_runs=plan, wall_s=time.time() - started,
-                       # the RMS gap the noise alone leaves (seeds, measurement): no model does better
-                       noise_floor_pct=float(100 * np.sqrt(np.nanmean(surrogate.noise))),
                        design_effect=surrogate.design_effect,
                        seeds=list(p.seeds), parameters=[q.name for q in p.parameters],
                        effects=[e.name for e in p.effects], measured=p.data.provenance(),
@@ -582,9 +586,13 @@ class Diagnosis:
                 s: Surrogate) -> dict:
         p = self.problem
         refit = confirmed[None]
+        # the RMS gap the noise alone leaves (seeds, measurement): no model does better
+        floor = float(100 * np.sqrt(np.nanmean(s.noise)))
         out = {"candidates": ranked, "base_refit": {**ranked[0], "reruns": refit},
-               "named_effect": None, "not_separable_from": [],
-               "gap_before": refit["held_out_gap_pct"], "gap_after": None}
+               "named_effect": None, "not_separable_from": [], "noise_floor_pct": floor,
+               "gap_before": refit["held_out_gap_pct"], "gap_after": None,
+               "gap_excess_before": excess_gap(refit["held_out_gap_pct"], floor),
+               "gap_excess_after": None}
         if best is None:
             out["verdict"] = ("none: no effect improves the held-out fit significantly over the "
                               f"base refit (Bonferroni-corrected p < {ALPHA} and a better score)")
@@ -608,9 +616,13 @@ class Diagnosis:
                  and c["chi2"] - best["chi2"] < SEPARATION_CHI2
                  and (c["score"] - best["score"] < SEPARATION_CHI2
                       or cosines[c["effect"]] > SAME_SIGNATURE)]
+        after = excess_gap(mine["held_out_gap_pct"], floor)
         out.update(named_effect=best["effect"], not_separable_from=twins,
                    gap_after=mine["held_out_gap_pct"],
-                   gap_shrink=1 - mine["held_out_gap_pct"] / refit["held_out_gap_pct"])
+                   gap_shrink=1 - mine["held_out_gap_pct"] / refit["held_out_gap_pct"],
+                   gap_excess_after=after,
+                   gap_excess_shrink=(1 - after / out["gap_excess_before"]
+                                      if out["gap_excess_before"] > 0 else None))
         out["verdict"] = (f"{best['effect']} = {best['value']:.4g} {best['unit']}".rstrip()
                           + (f"; not separable from {', '.join(twins)} (the data fit them "
                              f"within {SEPARATION_CHI2:g} chi2 units)" if twins else ""))
@@ -693,9 +705,14 @@ def summary_text(summary: dict) -> str:
         lines.append(f"  {c['effect']:22s} {c['value']:9.4g} {c['unit']:4s} held-out gap "
                      f"{c['held_out_gap_pct']:5.1f}%  score gain {c['score_gain']:+7.1f}  "
                      f"p (corrected) {c['p_value_corrected']:.3g}"
-                     + ("  significant" if c["significant"] else ""))
+                     + ("  significant" if c["significant"] else "")
+                     + (f"  (90% power from {100 * c['detectability']['detectable_size']:.0f}%)"
+                        if c["detectability"]["detectable_size"] is not None else ""))
     after = "-" if summary["gap_after"] is None else f"{summary['gap_after']:.1f}%"
+    excess = ("-" if summary["gap_excess_after"] is None
+              else f"{summary['gap_excess_after']:.1f}%")
     lines.append(f"  held-out gap (real reruns): base refit {summary['gap_before']:.1f}%, with the "
-                 f"named effect {after} (the noise alone leaves {summary['noise_floor_pct']:.1f}%); "
+                 f"named effect {after} (the noise alone leaves {summary['noise_floor_pct']:.1f}%;"
+                 f" beyond it: {summary['gap_excess_before']:.1f}% and {excess}); "
                  f"{summary['runs']} DEM runs, {summary['wall_s'] / 60:.0f} min")
     return "\n".join(lines)

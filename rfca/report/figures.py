@@ -427,6 +427,9 @@ def diagnosis(summary: dict):
         ax.bar(pos + 0.2, named["reruns"]["residual_pct"], 0.4, color="#2ca02c",
                label=f"with {named['effect']} ({summary['gap_after']:.1f}% RMS)")
     ax.axhline(0, color="0.3", lw=0.8)
+    for sign in (-1, 1):   # the RMS gap the noise alone leaves
+        ax.axhline(sign * summary["noise_floor_pct"], color="0.3", lw=0.6, ls=":",
+                   label=f"noise floor ({summary['noise_floor_pct']:.1f}% RMS)" if sign > 0 else None)
     ax.set_xticks(pos, labels, rotation=90, fontsize=6)
     _finish(ax, "", "held-out gap, real reruns (%)", legend=True)
     fig.suptitle(f"diagnosis: {summary['verdict']} ({summary['runs']} DEM runs)", fontsize=9)

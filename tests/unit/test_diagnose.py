@@ -235,3 +235,13 @@ def test_the_analytic_power_is_the_rate_at_which_the_likelihood_ratio_test_names
     size90 = analytic["detectable_size"]
     assert diagnose.detectability(problem, s, (size90,))["binder_dilution"]["power"][
         f"{size90:g}"] == pytest.approx(diagnose.POWER, abs=0.01)
+
+
+def test_the_gap_beyond_the_noise_floor_is_what_a_named_effect_removes(tmp_path, base):
+    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 2.0}, 4)
+    assert s["named_effect"] == "fine_stiffness"
+    floor = s["noise_floor_pct"]
+    assert s["gap_excess_before"] == pytest.approx(math.sqrt(s["gap_before"]**2 - floor**2))
+    # the excess shrinks by more than the raw gap does: the floor is left to both
+    assert s["gap_excess_shrink"] > s["gap_shrink"] > 0
+    assert "beyond it" in diagnose.summary_text(s)
