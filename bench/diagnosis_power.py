@@ -82,8 +82,11 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int,
         s = diagnose.screen(problem, b, obs)
     k = len(problem.seeds)
     seed_var = diagnose.pooled_seed_variance(problem, b.log_values)
-    # a synthetic measurement's noise against the simulated mean: both sides' seeds and the 3%
-    sd = np.sqrt(2 * seed_var / k + NOISE**2)
+    # a synthetic measurement's noise against the simulated mean: both sides' seeds, correlated
+    # as the rows of one specimen are (the DEM's own estimate), and the 3%, independent
+    sd = np.sqrt(2 * seed_var / k)
+    noise_factor = np.linalg.cholesky(s.correlation * np.outer(sd, sd)
+                                      + np.eye(len(sd)) * (NOISE**2 + 1e-12))
     rng = np.random.default_rng(0)
     n_par = len(problem.parameters)
     analytic = diagnose.detectability(problem, s, sizes)
@@ -98,7 +101,7 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int,
             t = t if e is None or lo <= t <= hi else -t
             named = []
             for _ in range(trials):
-                target = s.base + col * t + sd * rng.standard_normal(len(sd))
+                target = s.base + col * t + noise_factor @ rng.standard_normal(len(sd))
                 ranked = diagnose.candidates(problem, replace(s, target=target))
                 best = next((c for c in ranked[1:] if c["significant"]), None)
                 named.append(best["effect"] if best else None)

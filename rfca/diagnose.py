@@ -200,6 +200,16 @@ class Surrogate:
     columns: list[str]
     bounds: tuple[np.ndarray, np.ndarray]
     design_effect: float = 1.0   # chi-square is divided by it (rows on one specimen correlate)
+    correlation: np.ndarray | None = None   # rows x rows (row_correlation); None: independent
+
+    def inflation(self, whitened: np.ndarray) -> float:
+        """How much more a pattern ``whitened`` (a noise-whitened column) varies than on
+        independent rows, w'Rw / w'w, at least 1: the likelihood ratio of one effect is divided
+        by that of its own signature (the E rows of one specimen correlate strongly, its peaks
+        much less, so one scalar for all would misjudge both)."""
+        if self.correlation is None or not whitened.any():
+            return 1.0
+        return max(1.0, float(whitened @ self.correlation @ whitened / (whitened @ whitened)))
 
     def bounds_of(self, col: int) -> tuple[float, float]:
         return float(self.bounds[0][col]), float(self.bounds[1][col])
@@ -246,23 +256,40 @@ def pooled_seed_variance(problem: Problem, logs: np.ndarray) -> np.ndarray:
     return out
 
 
-def design_effect(problem: Problem, logs: np.ndarray) -> float:
-    """Kish's design effect of the rows measured on one specimen: every test at one H and seed
-    runs on the same packing, so the seeds' deviations of those rows correlate and a pattern they
-    share is less certain than independent rows would make it. 1 + (m - 1) rho, m the rows per
-    H, rho the mean correlation across seeds of two rows at the same H (at least 0)."""
+def row_correlation(problem: Problem, logs: np.ndarray) -> np.ndarray:
+    """The correlation across seeds of the rows measured on one specimen: every test at one H
+    and seed runs on the same packing, so their deviations from the seed mean correlate (a stiff
+    packing is stiff in every test). Per pair of row kinds (test, sigma3, quantity), pooled over
+    H; rows at different H are independent (rows x rows)."""
+    t = problem.table
     dev = logs - np.nanmean(logs, axis=1, keepdims=True)
-    sd = np.sqrt(np.nanmean(dev**2, axis=1))
-    rhos, sizes = [], []
-    for idx in problem.table.groupby("fine_fraction").indices.values():
-        sizes.append(len(idx))
-        for a in idx:
-            for b in idx:
-                ok = np.isfinite(dev[a]) & np.isfinite(dev[b])
-                if a < b and ok.sum() >= 2 and sd[a] > 0 and sd[b] > 0:
-                    rhos.append(np.mean(dev[a, ok] * dev[b, ok]) / (sd[a] * sd[b]))
-    rho = max(0.0, float(np.mean(rhos))) if rhos else 0.0
-    return 1.0 + (float(np.mean(sizes)) - 1.0) * rho
+    kinds = list(zip(t["test"], t["sigma3_MPa"], t["quantity"]))
+    h = t["fine_fraction"].to_numpy()
+    corr = np.eye(len(t))
+    for a in range(len(t)):
+        for b in range(a + 1, len(t)):
+            if h[a] != h[b]:
+                continue
+            same = [(i, j) for i in range(len(t)) for j in range(len(t))
+                    if h[i] == h[j] and kinds[i] == kinds[a] and kinds[j] == kinds[b]]
+            x = np.concatenate([dev[i] for i, _ in same])
+            y = np.concatenate([dev[j] for _, j in same])
+            ok = np.isfinite(x) & np.isfinite(y)
+            if ok.sum() >= 3 and x[ok].std() > 0 and y[ok].std() > 0:
+                corr[a, b] = corr[b, a] = float(np.mean(x[ok] * y[ok])
+                                                / np.sqrt(np.mean(x[ok]**2) * np.mean(y[ok]**2)))
+    return corr
+
+
+def design_effect(problem: Problem, corr: np.ndarray) -> float:
+    """Kish's design effect of the rows on one specimen, 1 + (m - 1) rho (m the rows per H, rho
+    their mean correlation, at least 0): what every chi-square of a fit and a held-out score is
+    divided by, a pattern shared by those rows being less certain than independent rows make it."""
+    h = problem.table["fine_fraction"].to_numpy()
+    same = (h[:, None] == h[None, :]) & ~np.eye(len(h), dtype=bool)
+    rho = max(0.0, float(corr[same].mean())) if same.any() else 0.0
+    sizes = problem.table.groupby("fine_fraction").size()
+    return 1.0 + (float(sizes.mean()) - 1.0) * rho
 
 
 def build_surrogate(problem: Problem, base: Observation, params: list[Observation],
@@ -294,9 +321,10 @@ def build_surrogate(problem: Problem, base: Observation, params: list[Observatio
         s = [e.strength(v) / e.strength(e.probe) for v in e.plausible] + [0.0]
         lo.append(max(min(s), -TRUST_STEPS))
         hi.append(min(max(s), TRUST_STEPS))
+    corr = row_correlation(problem, base.log_values)
     return Surrogate(base.log_mean, np.column_stack(a), np.column_stack(var_a), noise,
                      np.log(t["value"].to_numpy(float)), columns, (np.array(lo), np.array(hi)),
-                     design_effect(problem, base.log_values))
+                     design_effect(problem, corr), corr)
 
 
 def screen(problem: Problem, base: Observation, obs) -> Surrogate:
@@ -373,10 +401,14 @@ def candidates(problem: Problem, s: Surrogate) -> list[dict]:
     base = out[0]
     absorbed = absorbed_by_base(problem, s)
     power = detectability(problem, s)
-    for c in out[1:]:
+    _, left = _whitened_residual_columns(problem, s)
+    for j, c in enumerate(out[1:]):
         c["absorbed_by_base"] = absorbed[c["effect"]]
         c["detectability"] = power[c["effect"]]
-        lr = max(base["chi2"] - c["chi2"], 0.0)
+        # the chi-squares are divided by the design effect; the ratio is judged against the
+        # variance of this effect's own signature
+        c["variance_inflation"] = s.inflation(left[:, j])
+        lr = max(base["chi2"] - c["chi2"], 0.0) * s.design_effect / c["variance_inflation"]
         p = float(stats.chi2.sf(lr, 1))
         c.update(likelihood_ratio=lr, p_value=p,
                  p_value_corrected=min(1.0, p * len(problem.effects)),
@@ -430,7 +462,7 @@ def detectability(problem: Problem, s: Surrogate,
     needed = optimize.brentq(lambda lam: stats.ncx2.sf(critical, 1, lam) - POWER, 1e-9, 1e4)
     out = {}
     for j, e in enumerate(problem.effects):
-        per_strength2 = float(left[:, j] @ left[:, j]) / s.design_effect
+        per_strength2 = float(left[:, j] @ left[:, j]) / s.inflation(left[:, j])
         col = n_par + j
         lo, hi = s.bounds_of(col)
 

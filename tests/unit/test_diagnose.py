@@ -215,8 +215,9 @@ def test_the_analytic_power_is_the_rate_at_which_the_likelihood_ratio_test_names
     def obs(point, rows=None, tests=None, seeds=None):
         return diagnose.observe(problem, point, tmp_path, None, tmp_path, rows, tests, seeds)
 
-    # independent rows (design effect 1), so that the test's ratio is exactly chi-square
-    s = replace(diagnose.screen(problem, obs(problem.base_point()), obs), design_effect=1.0)
+    # independent rows (no design effect, no correlation): the ratio is then exactly chi-square
+    s = replace(diagnose.screen(problem, obs(problem.base_point()), obs), design_effect=1.0,
+                correlation=None)
     col = len(problem.parameters) + [e.name for e in problem.effects].index("binder_dilution")
     sizes = (0.0, 0.15, 0.4)
     analytic = diagnose.detectability(problem, s, sizes)["binder_dilution"]
@@ -245,3 +246,24 @@ def test_the_gap_beyond_the_noise_floor_is_what_a_named_effect_removes(tmp_path,
     # the excess shrinks by more than the raw gap does: the floor is left to both
     assert s["gap_excess_shrink"] > s["gap_shrink"] > 0
     assert "beyond it" in diagnose.summary_text(s)
+
+
+def test_the_rows_of_one_specimen_correlate_and_a_shared_pattern_is_inflated_a_contrast_not():
+    from types import SimpleNamespace
+    rng = np.random.default_rng(3)
+    hs, kinds, seeds, rho = (0.1, 0.3, 0.5), ("E_gauge_MPa", "peak_MPa"), 400, 0.7
+    table = pd.DataFrame([{"test": "uct", "sigma3_MPa": 0.0, "quantity": q, "fine_fraction": h}
+                          for h in hs for q in kinds])
+    logs = np.concatenate([rng.multivariate_normal([0, 0], [[1, rho], [rho, 1]], seeds).T
+                           for _ in hs])
+    corr = diagnose.row_correlation(SimpleNamespace(table=table), logs)
+    assert corr[0, 1] == pytest.approx(rho, abs=0.08) and corr[0, 2] == 0.0
+    assert diagnose.design_effect(SimpleNamespace(table=table), corr) == pytest.approx(
+        1 + corr[0, 1])
+    zeros = np.zeros(6)
+    s = diagnose.Surrogate(base=zeros, A=zeros[:, None], var_a=zeros[:, None], noise=zeros + 1,
+                           target=zeros, columns=["x"], bounds=(zeros[:1], zeros[:1] + 1),
+                           correlation=corr)
+    same, contrast = np.array([1, 1, 0, 0, 0, 0.0]), np.array([1, -1, 0, 0, 0, 0.0])
+    assert s.inflation(same) == pytest.approx(1 + corr[0, 1])
+    assert s.inflation(contrast) == 1.0   # never below independent rows
