@@ -263,21 +263,23 @@ def row_correlation(problem: Problem, logs: np.ndarray) -> np.ndarray:
     H; rows at different H are independent (rows x rows)."""
     t = problem.table
     dev = logs - np.nanmean(logs, axis=1, keepdims=True)
-    kinds = list(zip(t["test"], t["sigma3_MPa"], t["quantity"]))
+    kind = pd.Series(list(zip(t["test"], t["sigma3_MPa"], t["quantity"]))).factorize()[0]
     h = t["fine_fraction"].to_numpy()
-    corr = np.eye(len(t))
-    for a in range(len(t)):
-        for b in range(a + 1, len(t)):
-            if h[a] != h[b]:
-                continue
-            same = [(i, j) for i in range(len(t)) for j in range(len(t))
-                    if h[i] == h[j] and kinds[i] == kinds[a] and kinds[j] == kinds[b]]
-            x = np.concatenate([dev[i] for i, _ in same])
-            y = np.concatenate([dev[j] for _, j in same])
+    # one sample per (H, seed), one column per row kind
+    samples = np.full((len(np.unique(h)) * dev.shape[1], kind.max() + 1), np.nan)
+    for block, value in enumerate(np.unique(h)):
+        for row in np.flatnonzero(h == value):
+            samples[block * dev.shape[1]:(block + 1) * dev.shape[1], kind[row]] = dev[row]
+    corr_kind = np.eye(samples.shape[1])
+    for a in range(samples.shape[1]):
+        for b in range(a + 1, samples.shape[1]):
+            x, y = samples[:, a], samples[:, b]
             ok = np.isfinite(x) & np.isfinite(y)
-            if ok.sum() >= 3 and x[ok].std() > 0 and y[ok].std() > 0:
-                corr[a, b] = corr[b, a] = float(np.mean(x[ok] * y[ok])
-                                                / np.sqrt(np.mean(x[ok]**2) * np.mean(y[ok]**2)))
+            if ok.sum() >= 3 and x[ok].any() and y[ok].any():
+                corr_kind[a, b] = corr_kind[b, a] = float(
+                    np.mean(x[ok] * y[ok]) / np.sqrt(np.mean(x[ok]**2) * np.mean(y[ok]**2)))
+    corr = np.where(h[:, None] == h[None, :], corr_kind[np.ix_(kind, kind)], 0.0)
+    np.fill_diagonal(corr, 1.0)
     return corr
 
 
