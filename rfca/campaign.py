@@ -2,6 +2,7 @@
 expansion into run specs, one per (H, sigma3, test, seed)."""
 from __future__ import annotations
 
+import os
 import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -23,6 +24,9 @@ CAMPAIGN_KEYS = {
     "seeds": "a list of integers >= 0 (replicate specimens)",
     "timeout_s": "a number of seconds, per engine stage",
     "retries": "an integer in [0, 5]: extra attempts of a failed run",
+    "test_threads": "an integer from 1 to this machine's cores: engine threads per test (YADE's "
+                    "OpenMP; more than 1 is faster on paper-size specimens but not "
+                    "bit-reproducible; workers x test_threads should not exceed the cores)",
     "after": f"a list of {', '.join(AFTER_STEPS)}",
     "lab_grain_densities_g_cm3": "[fine, coarse] grain densities converting a laboratory "
                                  "table's H (mass fraction) to the DEM's H (default "
@@ -56,6 +60,7 @@ class Campaign:
     source: str = ""
     lab_data: Path | None = None
     lab_conversion: measured.Conversion = measured.Conversion()
+    test_threads: int = 1
 
     def run_specs(self, engine_version: str = "") -> list[RunSpec]:
         """Every run of the campaign, in a stable order."""
@@ -70,7 +75,7 @@ class Campaign:
         loading = LoadingSpec(test=test, sigma3_MPa=sigma3_MPa, **self.loading)
         return RunSpec(specimen=spec, loading=loading, material=self.material,
                        options=self.options, engine=self.engine, engine_version=engine_version,
-                       timeout_s=self.timeout_s)
+                       timeout_s=self.timeout_s, test_threads=self.test_threads)
 
     def with_values(self, values: dict[str, float]) -> "Campaign":
         """This campaign with [material] and [options] keys (by their TOML names) set to
@@ -173,6 +178,8 @@ def parse(data: dict, where: str = "campaign", source: str = "", base: Path = Pa
     timeout = validate.number(key("timeout_s"), c.get("timeout_s", 3600.0), 1, 7 * 86400,
                               unit="s", where=where)
     retries = validate.number(key("retries"), c.get("retries", 1), 0, 5, integer=True, where=where)
+    threads = validate.number(key("test_threads"), c.get("test_threads", 1), 1,
+                              os.cpu_count() or 1, integer=True, where=where)
     after = tuple(validate.choice(key("after") + "[]", a, AFTER_STEPS, where)
                   for a in _unique_list(key("after"), c.get("after", list(AFTER_STEPS)), where))
     conversion = measured.Conversion()
@@ -200,7 +207,8 @@ def parse(data: dict, where: str = "campaign", source: str = "", base: Path = Pa
                         retries=retries, after=after, specimen=sections["specimen"],
                         material=Material(**sections["material"]),
                         options=ModelOptions(**sections["options"]), loading=sections["loading"],
-                        source=source, lab_data=lab, lab_conversion=conversion)
+                        source=source, lab_data=lab, lab_conversion=conversion,
+                        test_threads=threads)
     try:   # the expansion checks what only the combination can (e.g. layers against coarse size)
         campaign.run_specs()
     except InputError as exc:

@@ -82,7 +82,8 @@ def _run(args: argparse.Namespace) -> int:
                 "post_peak_drop": args.post_peak_drop}
     loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
                           **{k: v for k, v in optional.items() if v is not None})
-    run_spec = RunSpec(specimen=spec, loading=loading, timeout_s=args.timeout)
+    run_spec = RunSpec(specimen=spec, loading=loading, timeout_s=args.timeout,
+                       test_threads=args.threads)
     result = runner.run(run_spec, Path(args.out), progress=_progress(),
                         specimen_dir=Path(args.specimen) if args.specimen else None)
     keys = ("status", "E_MPa", "E_R2", "peak_MPa", "axial_strain_at_peak", "n_particles",
@@ -253,6 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="VTK snapshots (vtk/) every N loading steps besides the contact-table "
                           f"moments; 0: none in between (default {LoadingSpec.vtk_every})")
     run.add_argument("--timeout", type=float, default=3600.0, help="engine timeout, s")
+    run.add_argument("--threads", type=int, default=1,
+                     help="engine threads of the test (YADE's OpenMP): faster on paper-size "
+                          "specimens, not bit-reproducible above 1 (default 1)")
     run.add_argument("--out", required=True)
     run.add_argument("--specimen", default=None,
                      help="a specimen directory from 'rfca specimen' with the same -H, --profile "

@@ -394,7 +394,8 @@ def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path
     write_inputs(workdir, files)
     resume_checkpoint(workdir, files, engine.checkpoint_files(), previous)
     deck = next(iter(files))
-    seconds = execute(engine.argv(profile, deck), workdir, run.timeout_s, progress=progress)
+    seconds = execute(engine.argv(profile, deck, run.test_threads), workdir, run.timeout_s,
+                      progress=progress)
     check_outputs(workdir, engine.expected_test_files(), engine.test_params(run))
     raw = engine.read_outputs(workdir)
     cracks = outputs.cracks_table(raw.breaks, raw.particles)
@@ -412,6 +413,7 @@ def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path
     result["fine_fraction"] = run.specimen.fine_fraction
     result["rfca_version"] = __version__
     result["engine_process_s"] = seconds
+    result["test_threads"] = run.test_threads
     return result
 
 
@@ -468,7 +470,8 @@ def run(run_spec: RunSpec, out: Path, engine: Engine | None = None,
             shutil.copytree(cached, staging / "specimen")
         result = run_test(run_spec, engine, profile, staging, attempts, progress)
         result.update(reproducibility(
-            packer, engine, json.loads((staging / "specimen" / SPECIMEN_SUMMARY).read_text())))
+            packer, engine, json.loads((staging / "specimen" / SPECIMEN_SUMMARY).read_text()),
+            run_spec.test_threads))
         result["stages"] = [{"stage": stage, "engine": name} for stage, name in stages(run_spec)]
         result["engine_process_s"] += specimen_s   # both engine processes of this call
         result["wall_time_s"] = time.time() - started

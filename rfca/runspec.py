@@ -4,6 +4,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -65,20 +66,27 @@ class RunSpec:
     engine: str = "yade"
     engine_version: str = ""
     timeout_s: float = 3600.0
+    # engine threads of the test stage (YADE's OpenMP): faster on paper-size specimens, but
+    # more than one sums contact forces in a varying order, so a rerun gives other numbers
+    # (recorded in result.json); like the timeout, not part of the run's identity
+    test_threads: int = 1
 
     def __post_init__(self) -> None:
         validate.choice("engine", self.engine, ENGINES)
         validate.number("timeout_s", self.timeout_s, 1, 7 * 24 * 3600, unit="s")
+        validate.number("test_threads", self.test_threads, 1, os.cpu_count() or 1, integer=True)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     def state_point(self) -> dict:
-        """The canonical parameters that define the result (timeout excluded: it does not), with
+        """The canonical parameters that define the result (timeout and test threads excluded:
+        they do not, beyond the threads' summation order), with
         the digest of the engines' decks and the code around them (deck_digest; the packer's
         too when another engine builds the specimen)."""
         d = self.to_dict()
         d.pop("timeout_s")
+        d.pop("test_threads")
         d["deck_digest"] = deck_digest(self.engine)
         if self.specimen.packer != self.engine:   # the packing stage's decks are part of it too
             d["packer_digest"] = deck_digest(self.specimen.packer)
@@ -97,7 +105,7 @@ class RunSpec:
         return cls(specimen=SpecimenSpec(**sp), loading=LoadingSpec(**ld),
                    material=Material(**d["material"]), options=ModelOptions(**d["options"]),
                    engine=d["engine"], engine_version=d.get("engine_version", ""),
-                   timeout_s=d.get("timeout_s", 3600.0))
+                   timeout_s=d.get("timeout_s", 3600.0), test_threads=d.get("test_threads", 1))
 
 
 # The code besides the templates that decides what an engine computes and what is read back:

@@ -198,6 +198,22 @@ def test_a_specimen_resumed_from_a_build_on_two_threads_is_marked_not_reproducib
     assert result["not_reproducible_because"].startswith("specimen run on 2 engine threads")
 
 
+def test_a_test_on_two_engine_threads_is_the_same_run_and_says_it_is_not_reproducible(runs,
+                                                                                     tmp_path):
+    from dataclasses import replace
+    spec = replace(RUNS["uct"], test_threads=2)
+    assert spec.run_hash() == RUNS["uct"].run_hash()   # threads are not part of the identity
+    built = tmp_path / "specimen"
+    runner.prepare_specimen(SPEC, built)
+    result = runner.run(spec, tmp_path / "uct", specimen_dir=built)
+    assert result["test_threads"] == 2 and result["reproducible"] is False
+    assert result["not_reproducible_because"].startswith("test run on 2 engine threads")
+    one = json.loads((runs["uct"] / "result.json").read_text())
+    # the same physics: the summation order moves the peak by far less than a seed does
+    assert result["peak_MPa"] == pytest.approx(one["peak_MPa"], rel=0.05)
+    assert result["E_MPa"] == pytest.approx(one["E_MPa"], rel=0.02)
+
+
 def test_a_run_on_a_specimen_built_beforehand_equals_one_that_built_its_own(runs, tmp_path):
     built = tmp_path / "specimen"
     runner.prepare_specimen(SPEC, built)

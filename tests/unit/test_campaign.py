@@ -65,6 +65,8 @@ def test_expansion_is_one_run_per_point():
     (("fine_fractions = [0.3, 0.6]", "fine_fractions = [0.3, 0.3]"), "campaign.fine_fractions", "duplicate"),
     (('engine = "yade"', 'engine = "pfc"'), "campaign.engine", "one of yade"),
     (('profile = "tiny"', 'profile = "tiny"\nthreads = 4'), "campaign.threads", "one of the keys"),
+    (('profile = "tiny"', 'profile = "tiny"\ntest_threads = 0'), "campaign.test_threads",
+     "[1, "),
     (("seeds = [1]", 'seeds = ["1"]'), "campaign.seeds[]", "an integer"),
     (("seeds = [1]", "seeds = 1"), "campaign.seeds", "a non-empty list"),
     (('tests = ["triaxial", "uct"]', 'tests = ["shear"]'), "campaign.tests[]", "one of uct"),
@@ -103,3 +105,11 @@ def test_toml_syntax_error_names_the_file(tmp_path):
     path = write(tmp_path, "[campaign\nengine = ")
     with pytest.raises(InputError, match="TOML syntax"):
         campaign.load(path)
+
+
+def test_test_threads_reach_every_run_and_leave_its_identity_alone():
+    one = campaign.parse(__import__("tomllib").loads(GOOD)).run_specs()
+    two = campaign.parse(__import__("tomllib").loads(
+        GOOD.replace('profile = "tiny"', 'profile = "tiny"\ntest_threads = 2'))).run_specs()
+    assert {s.test_threads for s in two} == {2}
+    assert [s.run_hash() for s in one] == [s.run_hash() for s in two]
