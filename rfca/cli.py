@@ -141,7 +141,8 @@ def _campaign(args: argparse.Namespace) -> int:
     table = executor.run_campaign(camp, Path(args.out), scheduler=args.scheduler,
                                   workers=args.workers, progress=args.progress,
                                   specimen_cache=Path(args.specimen_cache) if args.specimen_cache
-                                  else None)
+                                  else None,
+                                  archive=Path(args.archive) if args.archive else None)
     counts = table["status"].value_counts().to_dict()
     if args.progress != "quiet":
         print(f"campaign {camp.name}: {len(table)} runs, {counts.get('done', 0)} done, "
@@ -298,6 +299,11 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--specimen-cache", default=None,
                       help="specimen cache directory shared by several campaigns (default: "
                       "OUT/specimens); a specimen's key holds only what shapes its packing")
+    camp.add_argument("--archive", default=None,
+                      help="keep each finished run small in ARCHIVE/<run hash>/ (records, curves, "
+                      "figures: small enough to commit) and restore archived runs before "
+                      "running, so a campaign longer than one machine's life reruns only what "
+                      "is missing")
     camp.set_defaults(func=_campaign)
 
     cal = sub.add_parser("calibrate", help="find the micro-parameters that reproduce measured "

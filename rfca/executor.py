@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from . import archive as archive_
 from . import results, runner
 from .campaign import Campaign
 from .engines import get_engine
@@ -116,9 +117,13 @@ class RunPool:
         return self._client
 
     def run(self, specs: list[RunSpec], out: Path, specimen_cache: Path, retries: int = 1,
-            progress: str = "bar") -> None:
+            progress: str = "bar", archive: Path | None = None) -> None:
         """Run every spec not yet done into ``out``/runs/<hash>, the specimens built once each
-        in ``specimen_cache`` (shared by every caller that names the same cache)."""
+        in ``specimen_cache`` (shared by every caller that names the same cache). With an
+        ``archive``, its runs are restored first and each run is archived as it finishes."""
+        if archive is not None:
+            archive_.sync(specs, out, archive)
+            drawn = archive_.drawn_runs(specs)
         todo = [s for s in specs if results.run_state(out, s.run_hash())[0] != "done"]
         bar = Progress(progress, total=len(specs), done=len(specs) - len(todo),
                        workers=self.workers)
@@ -144,6 +149,8 @@ class RunPool:
             for future in as_completed(futures):
                 run_hash = futures[future]
                 if future.status == "finished":
+                    if archive is not None:
+                        archive_.save(results.run_dir(out, run_hash), archive, run_hash in drawn)
                     bar.update(run_hash, "done")
                 else:
                     exc = future.exception()
@@ -154,17 +161,19 @@ class RunPool:
 
 def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
                  workers: int | None = None, progress: str = "bar",
-                 specimen_cache: Path | None = None) -> "results.pd.DataFrame":
+                 specimen_cache: Path | None = None,
+                 archive: Path | None = None) -> "results.pd.DataFrame":
     """Run every missing or failed run of ``campaign`` into ``out``; return the results table.
     Specimens are cached in ``specimen_cache`` (default ``out``/specimens): name one cache for
-    several campaigns and each specimen is built once for all of them."""
+    several campaigns and each specimen is built once for all of them. ``archive``: the
+    directory its finished runs are kept in small (rfca.archive), restored from on a rerun."""
     out = Path(out).resolve()
     profile = get_engine(campaign.engine).profile()
     specs = campaign.run_specs(engine_version=profile.version)
     results.write_plan(out, specs, campaign.source)
     with RunPool(scheduler, workers) as pool:
         pool.run(specs, out, Path(specimen_cache or out / "specimens").resolve(),
-                 campaign.retries, progress)
+                 campaign.retries, progress, None if archive is None else Path(archive).resolve())
     table = results.write_tables(out, specs)
     post_process(out, campaign, table)
     return table

@@ -1,4 +1,5 @@
-"""Campaigns end to end on the real engine: kill -9 and resume, and an external Dask cluster."""
+"""Campaigns end to end on the real engine: kill -9 and resume, restore from an archive, and an
+external Dask cluster."""
 from __future__ import annotations
 
 import json
@@ -56,7 +57,7 @@ def uninterrupted(tmp_path_factory) -> Path:
     return out
 
 
-def test_killed_campaign_resumes_to_the_same_results(uninterrupted, tmp_path):
+def test_killed_campaign_resumes_and_its_archive_restores_it(uninterrupted, tmp_path):
     out = tmp_path / "killed"
     proc = rfca("campaign", str(SMOKE), "--out", str(out), "--progress", "quiet",
                 start_new_session=True)
@@ -74,7 +75,9 @@ def test_killed_campaign_resumes_to_the_same_results(uninterrupted, tmp_path):
     n_before = done_runs(out)
     assert 2 <= n_before < len(results.read_plan(out))
 
-    resumed = rfca("campaign", str(SMOKE), "--out", str(out), "--progress", "quiet")
+    archive = tmp_path / "archive"   # the runs done before the kill are archived at the start,
+    resumed = rfca("campaign", str(SMOKE), "--out", str(out), "--progress", "quiet",
+                   "--archive", str(archive))   # the others as each finishes
     log, _ = resumed.communicate(timeout=1500)
     assert resumed.returncode == 0, log
     a = pd.read_csv(uninterrupted / "results.csv")
@@ -84,6 +87,29 @@ def test_killed_campaign_resumes_to_the_same_results(uninterrupted, tmp_path):
     assert (out / "fits.json").exists() and (out / "results.parquet").exists()
     curves = pd.read_parquet(out / "curves.parquet")
     assert set(curves["run_hash"]) == set(b["run_hash"])
+
+    # a fresh machine: the archive alone restores the campaign, no engine runs
+    copies = {p.parent.name: p for p in archive.glob("*/status.json")}
+    assert set(copies) == set(b["run_hash"])
+    for h, status in copies.items():
+        assert (status.parent / "result.json").read_bytes() == \
+            (out / "runs" / h / "result.json").read_bytes()
+    drawn = [p.parent.name for p in archive.glob("*/particles.csv.gz")]
+    assert len(drawn) == b["fine_fraction"].nunique()   # one drawn run per H
+    assert sum(f.stat().st_size for f in archive.rglob("*")) < \
+        sum(f.stat().st_size for f in (out / "runs").rglob("*")) / 5
+    fresh = tmp_path / "fresh"
+    restored = rfca("campaign", str(SMOKE), "--out", str(fresh), "--progress", "jsonl",
+                    "--archive", str(archive))
+    log, _ = restored.communicate(timeout=300)
+    assert restored.returncode == 0 and '"run_finished"' not in log, log
+    assert not (fresh / "specimens").exists() or not any((fresh / "specimens").iterdir())
+    pd.testing.assert_frame_equal(a, pd.read_csv(fresh / "results.csv"))
+    assert json.loads((fresh / "fits.json").read_text()) == \
+        json.loads((uninterrupted / "fits.json").read_text())
+    pd.testing.assert_frame_equal(pd.read_parquet(fresh / "curves.parquet"),
+                                  pd.read_parquet(uninterrupted / "curves.parquet"))
+    assert (fresh / "report" / "index.html").is_file()
 
 
 def test_rerun_of_a_finished_campaign_skips_every_run(uninterrupted):

@@ -113,3 +113,14 @@ def test_test_threads_reach_every_run_and_leave_its_identity_alone():
         GOOD.replace('profile = "tiny"', 'profile = "tiny"\ntest_threads = 2'))).run_specs()
     assert {s.test_threads for s in two} == {2}
     assert [s.run_hash() for s in one] == [s.run_hash() for s in two]
+
+
+def test_the_archive_keeps_drawn_tables_for_one_run_per_h_a_uct_first():
+    from rfca import archive
+    specs = campaign.parse(__import__("tomllib").loads(GOOD.replace("seeds = [1]", "seeds = [1, 2]"))).run_specs()
+    drawn = [s for s in specs if s.run_hash() in archive.drawn_runs(specs)]
+    assert sorted(s.specimen.fine_fraction for s in drawn) == [0.3, 0.6]
+    assert {(s.loading.test, s.specimen.seed) for s in drawn} == {("uct", 1)}
+    triaxial = [s for s in specs if s.loading.test == "triaxial"]
+    assert {(s.loading.sigma3_MPa, s.specimen.seed)
+            for s in triaxial if s.run_hash() in archive.drawn_runs(triaxial)} == {(0.0, 1)}
