@@ -2,7 +2,7 @@
 
 A paper-size campaign outlasts a session, and a machine is not kept from one day to the next:
 ``rfca campaign FILE --archive DIR`` copies each run's records into DIR/<run hash>/ as it
-finishes (records, decks and figures verbatim; curve, cracks and engine log gzipped; the
+finishes (records and decks verbatim, its figures drawn; curve, cracks and engine log gzipped; the
 particles and one contact snapshot, rounded and gzipped, only for the run the report draws per
 H) and, before running, restores every archived run of the plan that the campaign directory
 lacks, so that a rerun on a fresh machine runs only what is missing. An archived run leaves out
@@ -25,8 +25,9 @@ from .workspace import (SPEC_FILE, STATUS_FILE, publish, read_status, staging_di
                         write_json_atomic)
 
 ARCHIVE_FILE = "archive.json"
-VERBATIM = (SPEC_FILE, STATUS_FILE, "result.json", "summary.json", "echo.json", "curve.png",
-            "cracks.png", "specimen/specimen.json", "specimen/stages.json")
+FIGURES = ("curve.png", "cracks.png")   # report.run_figures
+VERBATIM = (SPEC_FILE, STATUS_FILE, "result.json", "summary.json", "echo.json", *FIGURES,
+            "specimen/specimen.json", "specimen/stages.json")
 GZIPPED = ("curve.csv", "cracks.csv", "engine.log")
 DRAWN_FLOAT_FORMAT = "%.7g"   # 0.01 um on a 100 mm specimen: far below any disc
 
@@ -70,6 +71,9 @@ def save(run: Path, archive: Path, drawn: bool) -> Path:
             with open(run / name, "rb") as src, gzip.open(staging / f"{name}.gz", "wb") as dst:
                 shutil.copyfileobj(src, dst)
             kept.append(name)
+    if not all((run / name).is_file() for name in FIGURES):   # a campaign's run draws none
+        from .report import run_figures
+        kept += [p.name for p in run_figures(run, staging)]
     rounded = []
     if drawn:
         for name in drawn_files(run):

@@ -122,17 +122,19 @@ def crack_map(run_dir: Path) -> tuple[pd.DataFrame, dict, tuple[float, float]]:
     return cracks, crack_stats.macro_crack(cracks, *size), size
 
 
-def run_figures(run_dir: Path) -> list[Path]:
-    """Draw one finished run: its curve (``curve.png``) and its broken bonds (``cracks.png``)."""
+def run_figures(run_dir: Path, out: Path | None = None) -> list[Path]:
+    """Draw one finished run: its curve (``curve.png``) and its broken bonds (``cracks.png``),
+    into ``out`` (default: the run directory)."""
     result = json.loads((run_dir / "result.json").read_text())
     summary = json.loads((run_dir / "summary.json").read_text())
     fast = json.loads((run_dir / "spec.json").read_text())["loading"]["fast_rate_factor"] > 1
     drawn = {"curve.png": figures.run_curve(pd.read_csv(run_dir / "curve.csv"), result, summary, fast),
              "cracks.png": figures.crack_maps({result["fine_fraction"]: crack_map(run_dir)})}
+    out = run_dir if out is None else out
     for name, fig in drawn.items():
-        fig.savefig(run_dir / name, dpi=150, bbox_inches="tight")
+        fig.savefig(out / name, dpi=150, bbox_inches="tight")
         figures.plt.close(fig)
-    return [run_dir / name for name in drawn]
+    return [out / name for name in drawn]
 
 
 def build(campaign_dir: Path, lab_csv: Path | None = None,
