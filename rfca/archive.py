@@ -33,11 +33,9 @@ DRAWN_FLOAT_FORMAT = "%.7g"   # 0.01 um on a 100 mm specimen: far below any disc
 
 
 def drawn_files(run_dir: Path) -> list[str]:
-    """The tables the report reads from the run it draws for an H (report.RUN_FILES)."""
-    from .report import SNAPSHOT_LEVEL
-    snapshot = f"contacts_{SNAPSHOT_LEVEL}.csv"
-    return ["particles.csv", "contacts_peak.csv",
-            *([snapshot] if (run_dir / snapshot).is_file() else [])]
+    """The tables the report reads from the run it draws for an H, beside its records."""
+    from .report import network_snapshot
+    return ["particles.csv", network_snapshot(run_dir)]
 
 
 def drawn_runs(specs: list[RunSpec]) -> set[str]:

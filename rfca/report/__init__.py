@@ -23,7 +23,14 @@ from . import figures
 QUASI_STATIC_LIMIT = 1e-3   # inertial number above which a run is flagged as not quasi-static
 SNAPSHOT_LEVEL = "s0.5MPa"  # the paper's Fig. 12 stress level
 EARLY_PEAK_STRAIN = 1e-4    # a peak before this axial strain is load noise, not failure
-RUN_FILES = ("particles.csv", "contacts_peak.csv", "summary.json", "cracks.csv")   # read per H
+RUN_FILES = ("particles.csv", "summary.json", "cracks.csv")   # read per H, with network_snapshot
+
+
+def network_snapshot(run_dir: Path) -> str:
+    """The contact table the report draws for a run: at the paper's 0.5 MPa if reached, else at
+    the peak."""
+    at_level = f"contacts_{SNAPSHOT_LEVEL}.csv"
+    return at_level if (run_dir / at_level).is_file() else "contacts_peak.csv"
 
 
 def representative_runs(table: pd.DataFrame) -> dict[float, str]:
@@ -174,7 +181,8 @@ def build(campaign_dir: Path, lab_csv: Path | None = None,
     packings, networks, maps, stats = {}, {}, {}, []
     for h, run_dir in reps.items():
         d = campaign_dir / run_dir
-        missing = [name for name in RUN_FILES if not (d / name).is_file()]
+        snapshot = network_snapshot(d)
+        missing = [name for name in (*RUN_FILES, snapshot) if not (d / name).is_file()]
         if missing:
             raise ParseError(f"{d}: {', '.join(missing)} missing; the report draws specimens, "
                              "contacts and cracks from the campaign's run directories (rerun "
@@ -183,11 +191,11 @@ def build(campaign_dir: Path, lab_csv: Path | None = None,
         packings[h] = pd.DataFrame({"x_mm": particles.x_m * 1e3, "y_mm": particles.y_m * 1e3,
                                     "r_mm": particles.r_m * 1e3, "class": particles["class"],
                                     "id": particles["id"]})
-        label = SNAPSHOT_LEVEL if (d / f"contacts_{SNAPSHOT_LEVEL}.csv").exists() else "peak"
-        snapshot = pd.read_csv(d / f"contacts_{label}.csv")
-        networks[h] = (snapshot, packings[h], "0.5 MPa" if label == SNAPSHOT_LEVEL else "at peak")
+        contacts = pd.read_csv(d / snapshot)
+        networks[h] = (contacts, packings[h],
+                       "at peak" if snapshot == "contacts_peak.csv" else "0.5 MPa")
         stats.append(dict(fine_fraction=h, snapshot=networks[h][2],
-                          **contact_stats.contact_statistics(snapshot, len(particles))))
+                          **contact_stats.contact_statistics(contacts, len(particles))))
         maps[h] = crack_map(d)
 
     if packings:
