@@ -6,6 +6,7 @@ over the loop's wall time, recording included); bonding and set-up are reported 
 
     .venv/bin/python bench/deck_vs_bare.py [--profile quick] [--repeats 2]
     .venv/bin/python bench/deck_vs_bare.py --profile paper --specimen DIR --max-strain 1e-4 --strain-rate 2
+    .venv/bin/python bench/deck_vs_bare.py --profile paper --specimen DIR --max-strain 1e-4 --strain-rate 2 --threads 2
 
 A paper-size specimen (28,000-64,000 discs, built beforehand with ``rfca specimen``) is loaded only
 to ``--max-strain`` (at ``--strain-rate``, to take fewer steps): the stepping rate is what is
@@ -29,10 +30,10 @@ from rfca.runspec import LoadingSpec, RunSpec
 HERE = Path(__file__).resolve().parent
 
 
-def deck_rate(run_dir: Path) -> tuple[float, dict]:
+def deck_rate(run_dir: Path, threads: int = 1) -> tuple[float, dict]:
     """Re-run the rendered deck by hand, as a user would, and time its loading loop."""
     engine = Yade()
-    argv = engine.argv(engine.profile(), "uct.py")
+    argv = engine.argv(engine.profile(), "uct.py", threads)
     t0 = time.time()
     subprocess.run(argv, cwd=run_dir, check=True, capture_output=True)
     wall = time.time() - t0
@@ -63,6 +64,9 @@ def main() -> None:
     parser.add_argument("--max-strain", type=float, default=None,
                         help="stop the loading at this axial strain (large specimens)")
     parser.add_argument("--strain-rate", type=float, default=None, help="1/s")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="above 1: compare the deck on this many engine threads with one "
+                        "thread instead (rfca run --threads; needs as many idle cores)")
     args = parser.parse_args()
     run_dir = Path(tempfile.mkdtemp(prefix="rfca-bench-")) / "uct"
     packer = {"packer": args.packer} if args.packer else {}
@@ -76,6 +80,17 @@ def main() -> None:
     print(f"{args.profile} UCT H={args.H}: {result['steps']} loading steps, run wall time "
           f"{result['wall_time_s']:.1f} s (specimen and test), E = {result['E_MPa']:.0f} MPa, "
           f"peak = {result['peak_MPa']:.2f} MPa, {result['n_particles']} discs")
+    if args.threads > 1:
+        speed_ups = []
+        for _ in range(args.repeats):
+            one, info = deck_rate(run_dir)
+            many, _ = deck_rate(run_dir, args.threads)
+            speed_ups.append(many / one)
+            print(f"deck on 1 thread {one / 1e6:.3f}, on {args.threads} {many / 1e6:.3f} M "
+                  f"particle-steps/s ({info['steps']} loading steps): speed-up {speed_ups[-1]:.3f}")
+        print(f"median speed-up on {args.threads} threads over {len(speed_ups)} repeats: "
+              f"{statistics.median(speed_ups):.3f}; total bench time {time.time() - t0:.0f} s")
+        return
     ratios = []
     for _ in range(args.repeats):
         deck, info = deck_rate(run_dir)
