@@ -11,7 +11,7 @@ from pathlib import Path
 from . import __version__, executor, runner, specimen
 from .analysis import study
 from .engines import get_engine
-from .errors import RfcaError
+from .errors import InputError, RfcaError
 from .runspec import TESTS, LoadingSpec, RunSpec
 
 
@@ -136,13 +136,16 @@ def _contacts(args: argparse.Namespace) -> int:
 
 def _campaign(args: argparse.Namespace) -> int:
     from . import campaign as campaign_file
+    if args.restore_only and not args.archive:
+        raise InputError("--restore-only", "set", "only with --archive ARCHIVE (what to restore)")
     camp = campaign_file.load(Path(args.file))
     started = time.time()
     table = executor.run_campaign(camp, Path(args.out), scheduler=args.scheduler,
                                   workers=args.workers, progress=args.progress,
                                   specimen_cache=Path(args.specimen_cache) if args.specimen_cache
                                   else None,
-                                  archive=Path(args.archive) if args.archive else None)
+                                  archive=Path(args.archive) if args.archive else None,
+                                  run=not args.restore_only)
     counts = table["status"].value_counts().to_dict()
     if args.progress != "quiet":
         print(f"campaign {camp.name}: {len(table)} runs, {counts.get('done', 0)} done, "
@@ -304,6 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
                       "figures: small enough to commit) and restore archived runs before "
                       "running, so a campaign longer than one machine's life reruns only what "
                       "is missing")
+    camp.add_argument("--restore-only", action="store_true",
+                      help="with --archive: restore its runs, then fit and report what is done, "
+                      "running nothing")
     camp.set_defaults(func=_campaign)
 
     cal = sub.add_parser("calibrate", help="find the micro-parameters that reproduce measured "

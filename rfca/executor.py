@@ -162,18 +162,22 @@ class RunPool:
 def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
                  workers: int | None = None, progress: str = "bar",
                  specimen_cache: Path | None = None,
-                 archive: Path | None = None) -> "results.pd.DataFrame":
+                 archive: Path | None = None, run: bool = True) -> "results.pd.DataFrame":
     """Run every missing or failed run of ``campaign`` into ``out``; return the results table.
     Specimens are cached in ``specimen_cache`` (default ``out``/specimens): name one cache for
     several campaigns and each specimen is built once for all of them. ``archive``: the
-    directory its finished runs are kept in small (rfca.archive), restored from on a rerun."""
+    directory its finished runs are kept in small (rfca.archive), restored from on a rerun;
+    ``run=False`` restores only, and fits and reports what is done."""
     out = Path(out).resolve()
     profile = get_engine(campaign.engine).profile()
     specs = campaign.run_specs(engine_version=profile.version)
     results.write_plan(out, specs, campaign.source)
-    with RunPool(scheduler, workers) as pool:
-        pool.run(specs, out, Path(specimen_cache or out / "specimens").resolve(),
-                 campaign.retries, progress, None if archive is None else Path(archive).resolve())
+    if run:
+        with RunPool(scheduler, workers) as pool:
+            pool.run(specs, out, Path(specimen_cache or out / "specimens").resolve(),
+                     campaign.retries, progress, None if archive is None else Path(archive).resolve())
+    elif archive is not None:
+        archive_.sync(specs, out, Path(archive).resolve())
     table = results.write_tables(out, specs)
     post_process(out, campaign, table)
     return table

@@ -294,21 +294,27 @@ def crack_maps(maps: dict[float, tuple[pd.DataFrame, dict, tuple[float, float]]]
     return fig
 
 
-def lab_comparison(compare: pd.DataFrame):
-    """Fig. 5: simulated against measured by H, one panel per measured quantity, with the
-    relative gap of each point."""
+def lab_comparison(compare: pd.DataFrame, also: dict[str, pd.DataFrame] | None = None,
+                   label: str = "simulation"):
+    """Fig. 5: simulated (``label``) against measured by H, one panel per measured quantity, with
+    the relative gap of each point; ``also``: other simulations' comparisons with the same
+    measurements (measured.compare), by label, drawn beside it."""
     quantities = list(dict.fromkeys(compare["quantity"]))
+    series = {label: compare, **(also or {})}
     fig, axes = plt.subplots(1, len(quantities), figsize=(5 * len(quantities), 4), squeeze=False)
     for ax, q in zip(axes[0], quantities):
         for (test, s3), c in compare[compare["quantity"] == q].groupby(["test", "sigma3_MPa"]):
             label = test + (f", sigma3 = {s3:g} MPa" if test == "triaxial" else "")
             ax.errorbar(c["H_measured"], c["measured"], yerr=c["measured_std"].fillna(0), fmt="ks-",
                         capsize=3, label=f"measured ({label})")
-            ax.errorbar(c["H_measured"], c["sim_mean"], yerr=c["sim_sd"], fmt="o-",
-                        color="#1f77b4", capsize=3, label="simulation (mean, sd over seeds)")
-            for _, r in c.dropna(subset=["gap_pct"]).iterrows():
-                ax.annotate(f"{r['gap_pct']:+.0f}%", (r["H_measured"], r["sim_mean"]),
-                            textcoords="offset points", xytext=(0, 6), ha="center", fontsize=7)
+        for i, (name, sim) in enumerate(series.items()):
+            for _, c in sim[sim["quantity"] == q].groupby(["test", "sigma3_MPa"]):
+                ax.errorbar(c["H_measured"], c["sim_mean"], yerr=c["sim_sd"], fmt="o-",
+                            color=f"C{i}", capsize=3, label=f"{name} (mean, sd over seeds)")
+                for _, r in c.dropna(subset=["gap_pct"]).iterrows():
+                    ax.annotate(f"{r['gap_pct']:+.0f}%", (r["H_measured"], r["sim_mean"]),
+                                textcoords="offset points", xytext=(0, 6), ha="center",
+                                fontsize=7, color=f"C{i}")
         _finish(ax, "fine fraction H, as measured (-)", QUANTITY_LABELS.get(q, q), legend=True)
     fig.tight_layout()
     return fig

@@ -124,3 +124,11 @@ def test_the_archive_keeps_drawn_tables_for_one_run_per_h_a_uct_first():
     triaxial = [s for s in specs if s.loading.test == "triaxial"]
     assert {(s.loading.sigma3_MPa, s.specimen.seed)
             for s in triaxial if s.run_hash() in archive.drawn_runs(triaxial)} == {(0.0, 1)}
+
+
+def test_restore_only_without_an_archive_is_refused_before_anything_is_written(tmp_path, capsys):
+    from rfca import cli
+    out = tmp_path / "c"
+    assert cli.main(["campaign", str(CAMPAIGNS / "smoke.toml"), "--out", str(out),
+                     "--restore-only"]) != 0
+    assert "--archive" in capsys.readouterr().err and not out.exists()
