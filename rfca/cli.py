@@ -134,6 +134,14 @@ def _contacts(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fractions(text: str) -> tuple[float, ...]:
+    """``--only-H 0.3,0.4``: fine fractions, checked against the campaign's own later."""
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: comma-separated numbers, as 0.3,0.4") from None
+
+
 def _campaign(args: argparse.Namespace) -> int:
     from . import campaign as campaign_file
     if args.restore_only and not args.archive:
@@ -145,7 +153,7 @@ def _campaign(args: argparse.Namespace) -> int:
                                   specimen_cache=Path(args.specimen_cache) if args.specimen_cache
                                   else None,
                                   archive=Path(args.archive) if args.archive else None,
-                                  run=not args.restore_only)
+                                  only_h=() if args.restore_only else args.only_h)
     counts = table["status"].value_counts().to_dict()
     if args.progress != "quiet":
         print(f"campaign {camp.name}: {len(table)} runs, {counts.get('done', 0)} done, "
@@ -310,6 +318,10 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--restore-only", action="store_true",
                       help="with --archive: restore its runs, then fit and report what is done, "
                       "running nothing")
+    camp.add_argument("--only-H", dest="only_h", type=_fractions, default=None,
+                      help="comma-separated fine fractions: run only their runs now (a campaign "
+                      "taken in steps, say one session each); the tables, fits and report cover "
+                      "the whole campaign")
     camp.set_defaults(func=_campaign)
 
     cal = sub.add_parser("calibrate", help="find the micro-parameters that reproduce measured "

@@ -6,13 +6,14 @@ import json
 import os
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from . import archive as archive_
 from . import results, runner
 from .campaign import Campaign
 from .engines import get_engine
-from .errors import RfcaError
+from .errors import InputError, RfcaError
 from .runspec import RunSpec
 from .workspace import write_text_atomic
 
@@ -120,10 +121,8 @@ class RunPool:
             progress: str = "bar", archive: Path | None = None) -> None:
         """Run every spec not yet done into ``out``/runs/<hash>, the specimens built once each
         in ``specimen_cache`` (shared by every caller that names the same cache). With an
-        ``archive``, its runs are restored first and each run is archived as it finishes."""
-        if archive is not None:
-            archive_.sync(specs, out, archive)
-            drawn = archive_.drawn_runs(specs)
+        ``archive``, each run is archived as it finishes (rfca.archive)."""
+        drawn = archive_.drawn_runs(specs) if archive is not None else set()
         todo = [s for s in specs if results.run_state(out, s.run_hash())[0] != "done"]
         bar = Progress(progress, total=len(specs), done=len(specs) - len(todo),
                        workers=self.workers)
@@ -162,22 +161,31 @@ class RunPool:
 def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
                  workers: int | None = None, progress: str = "bar",
                  specimen_cache: Path | None = None,
-                 archive: Path | None = None, run: bool = True) -> "results.pd.DataFrame":
+                 archive: Path | None = None,
+                 only_h: Sequence[float] | None = None) -> "results.pd.DataFrame":
     """Run every missing or failed run of ``campaign`` into ``out``; return the results table.
     Specimens are cached in ``specimen_cache`` (default ``out``/specimens): name one cache for
     several campaigns and each specimen is built once for all of them. ``archive``: the
-    directory its finished runs are kept in small (rfca.archive), restored from on a rerun;
-    ``run=False`` restores only, and fits and reports what is done."""
+    directory its finished runs are kept in small (rfca.archive), restored from first.
+    ``only_h``: run only the runs at these H now (empty: none); the tables, fits and report
+    cover the whole campaign, the others pending."""
     out = Path(out).resolve()
     profile = get_engine(campaign.engine).profile()
     specs = campaign.run_specs(engine_version=profile.version)
+    if only_h is not None:
+        for h in only_h:
+            if h not in campaign.fine_fractions:
+                raise InputError("--only-H", h, f"one of the campaign's fine_fractions "
+                                 f"{list(campaign.fine_fractions)}")
     results.write_plan(out, specs, campaign.source)
-    if run:
+    archive = None if archive is None else Path(archive).resolve()
+    if archive is not None:
+        archive_.sync(specs, out, archive)
+    now = [s for s in specs if only_h is None or s.specimen.fine_fraction in only_h]
+    if now:
         with RunPool(scheduler, workers) as pool:
-            pool.run(specs, out, Path(specimen_cache or out / "specimens").resolve(),
-                     campaign.retries, progress, None if archive is None else Path(archive).resolve())
-    elif archive is not None:
-        archive_.sync(specs, out, Path(archive).resolve())
+            pool.run(now, out, Path(specimen_cache or out / "specimens").resolve(),
+                     campaign.retries, progress, archive)
     table = results.write_tables(out, specs)
     post_process(out, campaign, table)
     return table

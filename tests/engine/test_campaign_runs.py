@@ -111,6 +111,20 @@ def test_killed_campaign_resumes_and_its_archive_restores_it(uninterrupted, tmp_
                                   pd.read_parquet(uninterrupted / "curves.parquet"))
     assert (fresh / "report" / "index.html").is_file()
 
+    # a campaign taken in steps: only H = 0.3 now, from an archive without H = 0.6
+    partial = tmp_path / "partial-archive"
+    shutil.copytree(archive, partial)
+    later = set(b.loc[b["fine_fraction"] == 0.6, "run_hash"])
+    for h in later:
+        shutil.rmtree(partial / h)
+    step = tmp_path / "step"
+    proc = rfca("campaign", str(SMOKE), "--out", str(step), "--progress", "jsonl",
+                "--archive", str(partial), "--only-H", "0.3")
+    log, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0 and '"run_finished"' not in log, log
+    states = pd.read_csv(step / "results.csv").set_index("run_hash")["status"]
+    assert (states[list(later)] == "pending").all() and (states.drop(list(later)) == "done").all()
+
 
 def test_rerun_of_a_finished_campaign_skips_every_run(uninterrupted):
     started = time.time()

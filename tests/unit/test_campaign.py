@@ -132,3 +132,12 @@ def test_restore_only_without_an_archive_is_refused_before_anything_is_written(t
     assert cli.main(["campaign", str(CAMPAIGNS / "smoke.toml"), "--out", str(out),
                      "--restore-only"]) != 0
     assert "--archive" in capsys.readouterr().err and not out.exists()
+
+
+def test_only_h_outside_the_campaign_is_refused_before_anything_is_written(tmp_path, capsys):
+    from rfca import cli
+    out = tmp_path / "c"
+    assert cli.main(["campaign", str(CAMPAIGNS / "smoke.toml"), "--out", str(out),
+                     "--only-H", "0.3,0.5"]) != 0
+    err = capsys.readouterr().err
+    assert "--only-H" in err and "0.5" in err and "[0.3, 0.6]" in err and not out.exists()
