@@ -1,6 +1,6 @@
 """Paper-size against `quick` against the laboratory: UCS and E by H, one figure and one table.
 
-    .venv/bin/rfca campaign campaigns/paper_uct.toml --out DIR --archive docs/paper-uct/runs --restore-only
+    .venv/bin/rfca campaign campaigns/paper_uct.toml --out DIR --archive docs/paper-uct/archive --restore-only
     .venv/bin/python scripts/paper_vs_quick.py --paper DIR --out docs/paper-uct/paper_vs_quick
 
 The paper row is read from a campaign directory (restored from its committed archive, as above),
