@@ -90,10 +90,11 @@ def save(run: Path, archive: Path, drawn: bool) -> Path:
 
 
 def restore(copy: Path, run: Path) -> None:
-    """Put the archived run ``copy`` back as the finished run directory ``run``."""
+    """Put the archived run ``copy`` back as the finished run directory ``run`` (built aside and
+    renamed into place whole)."""
     staging = staging_dir(run)
     for path in copy.rglob("*"):
-        if path.is_file() and path.name != STATUS_FILE:
+        if path.is_file():
             target = staging / path.relative_to(copy)
             target.parent.mkdir(parents=True, exist_ok=True)
             if path.suffix == ".gz":
@@ -101,7 +102,6 @@ def restore(copy: Path, run: Path) -> None:
                     shutil.copyfileobj(src, dst)
             else:
                 shutil.copy2(path, target)
-    shutil.copy2(copy / STATUS_FILE, staging / STATUS_FILE)
     publish(staging, run)
 
 
