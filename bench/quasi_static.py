@@ -1,11 +1,12 @@
 """Benchmark: what each way of taking fewer loading steps buys, and whether it stays quasi-static
-(docs/methods.md, "Fewer steps, certified"). A setting is density scaling D and a fast-start
-factor F (``D:F``). Each setting runs a UCT on the same specimens at the test's strain rate and
+(docs/methods.md, "Fewer steps, certified"). A setting is density scaling D, a fast-start
+factor F and optionally the share T of broken bonds that ends the fast start (``D:F`` or ``D:F:T``,
+T by default LoadingSpec's). Each setting runs a UCT on the same specimens at the test's strain rate and
 at half of it; it is certified when the peak and both moduli (platen and gauge) agree within 2%
 on every seed and the inertial number stays below 1e-3. Steps are reported as ratios to the
 plain setting 1:1 at the same rate, and the post-peak stop as the share of steps after the peak.
 
-    .venv/bin/python bench/quasi_static.py --profile quick -H 0.3 --seeds 3 --settings 1:1,4:1,4:2,8:2
+    .venv/bin/python bench/quasi_static.py --profile quick -H 0.3 --seeds 3 --settings 1:1,4:1,4:2,2:4:0.02
     .venv/bin/python bench/quasi_static.py --profile paper --specimen DIR --settings 1:1,4:2
 """
 from __future__ import annotations
@@ -39,41 +40,43 @@ def main() -> None:
     parser.add_argument("-H", type=float, default=0.3)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--settings", default="1:1,4:1,4:2,8:2",
-                        help="comma-separated density_scaling:fast_rate_factor")
+                        help="comma-separated density_scaling:fast_rate_factor[:fast_rate_until_broken]")
     parser.add_argument("--specimen", default=None, help="a specimen built beforehand (one seed)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default=None, help="keep the runs here (default: a temporary dir)")
     parser.add_argument("--json", default=None, help="write the table here")
     args = parser.parse_args()
     root = Path(args.out or tempfile.mkdtemp(prefix="rfca-qs-"))
-    settings = [tuple(float(x) for x in s.split(":")) for s in args.settings.split(",")]
+    until_default = LoadingSpec.fast_rate_until_broken
+    settings = [(*(float(x) for x in s.split(":")), until_default)[:3] for s in args.settings.split(",")]
     seeds = [1] if args.specimen else list(range(1, args.seeds + 1))
     rate = LoadingSpec(test="uct").strain_rate_per_s
     jobs = {}
-    for d, f in settings:
+    for d, f, t in settings:
         for seed in seeds:
             for factor in (1.0, 0.5):
                 loading = LoadingSpec(test="uct", strain_rate_per_s=rate * factor,
-                                      density_scaling=d, fast_rate_factor=f)
+                                      density_scaling=d, fast_rate_factor=f, fast_rate_until_broken=t)
                 sp = specimen.profile(args.profile).specimen(args.H, seed=seed)
-                jobs[(d, f, seed, factor)] = RunSpec(specimen=sp, loading=loading)
+                jobs[(d, f, t, seed, factor)] = RunSpec(specimen=sp, loading=loading)
     cache = None if args.specimen else root / "specimens"
     with ThreadPoolExecutor(max_workers=args.workers) as pool:
-        futures = {key: pool.submit(one_run, spec, root / "D{}_F{}_s{}_r{}".format(*key), cache,
+        futures = {key: pool.submit(one_run, spec, root / "D{}_F{}_T{}_s{}_r{}".format(*key), cache,
                                     Path(args.specimen) if args.specimen else None)
                    for key, spec in jobs.items()}
-        rows = [dict(zip(("density_scaling", "fast_rate_factor", "seed", "rate_factor"), key),
+        rows = [dict(zip(("density_scaling", "fast_rate_factor", "fast_rate_until_broken", "seed", "rate_factor"), key),
                      **future.result()) for key, future in futures.items()]
     table = pd.DataFrame(rows)
-    full, half = (table[table["rate_factor"] == r].set_index(["density_scaling", "fast_rate_factor", "seed"])
-                  for r in (1.0, 0.5))
-    plain = full.xs((1.0, 1.0), level=(0, 1))["steps"] if (1.0, 1.0) in settings else None
+    setting = ["density_scaling", "fast_rate_factor", "fast_rate_until_broken"]
+    full, half = (table[table["rate_factor"] == r].set_index([*setting, "seed"]) for r in (1.0, 0.5))
+    plain = (full.xs((1.0, 1.0, until_default), level=(0, 1, 2))["steps"]
+             if (1.0, 1.0, until_default) in settings else None)
     summary = []
-    for (d, f), group in full.groupby(level=[0, 1]):
+    for (d, f, t), group in full.groupby(level=[0, 1, 2]):
         h = half.loc[group.index]
         gaps = {q: float((h[q] / group[q] - 1).abs().max()) for q in ("peak_MPa", "E_MPa", "E_gauge_MPa")}
-        row = {"density_scaling": d, "fast_rate_factor": f, "steps_mean": float(group["steps"].mean()),
-               "steps_ratio_to_plain": (float((group["steps"] / plain.loc[group.index.get_level_values(2)].values).mean())
+        row = {"density_scaling": d, "fast_rate_factor": f, "fast_rate_until_broken": t, "steps_mean": float(group["steps"].mean()),
+               "steps_ratio_to_plain": (float((group["steps"] / plain.loc[group.index.get_level_values(3)].values).mean())
                                         if plain is not None else None),
                **{f"half_rate_gap_{q}": v for q, v in gaps.items()},
                "inertial_number_max": float(group["inertial_number_max"].max()),
@@ -82,7 +85,7 @@ def main() -> None:
                "certified": bool(max(gaps.values()) < TOLERANCE
                                  and group["inertial_number_max"].max() < INERTIAL_BOUND)}
         summary.append(row)
-        print(f"D={d:g} F={f:g}: {row['steps_mean']:.0f} steps"
+        print(f"D={d:g} F={f:g} T={t:g}: {row['steps_mean']:.0f} steps"
               + (f" ({row['steps_ratio_to_plain']:.3f} of plain)" if plain is not None else "")
               + f", half-rate gaps peak {gaps['peak_MPa']:.3f} E {gaps['E_MPa']:.3f} "
               f"E_gauge {gaps['E_gauge_MPa']:.3f}, I_max {row['inertial_number_max']:.1e}, "

@@ -79,6 +79,7 @@ def _run(args: argparse.Namespace) -> int:
     spec = _specimen_spec(args)
     optional = {"strain_rate_per_s": args.strain_rate, "vtk_every": args.vtk_every,
                 "density_scaling": args.density_scaling, "fast_rate_factor": args.fast_rate_factor,
+                "fast_rate_until_broken": args.fast_rate_until_broken,
                 "post_peak_drop": args.post_peak_drop}
     loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
                           **{k: v for k, v in optional.items() if v is not None})
@@ -259,6 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--fast-rate-factor", type=float, default=None,
                      help="the platen runs this many times faster until the first bonds break "
                           "(default 1)")
+    run.add_argument("--fast-rate-until-broken", type=float, default=None,
+                     help="the share of the bonds whose breaking ends the fast start "
+                          f"(default {LoadingSpec.fast_rate_until_broken})")
     run.add_argument("--post-peak-drop", type=float, default=None,
                      help="stop once the load has fallen this fraction below its peak "
                           f"(default {LoadingSpec.post_peak_drop})")

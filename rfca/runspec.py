@@ -33,11 +33,12 @@ class LoadingSpec:
     vtk_every: int = 5000
     # Fewer steps per test (docs/methods.md, "Fewer steps, certified"): the loading timestep in
     # multiples of the true-mass one, each disc's inertia scaled to be stable at it (YADE's density
-    # scaling; 1: true masses), and the platen's speed times fast_rate_factor until the first
-    # bonds break (1: one rate throughout). Defaults keep the tested behaviour; bench/quasi_static.py
-    # certifies a choice against a run at half the rate.
+    # scaling; 1: true masses), and the platen's speed times fast_rate_factor until the share
+    # fast_rate_until_broken of the bonds has broken (1: one rate throughout). Defaults keep the
+    # tested behaviour; bench/quasi_static.py certifies a choice against a run at half the rate.
     density_scaling: float = 1.0
     fast_rate_factor: float = 1.0
+    fast_rate_until_broken: float = 0.001
 
     def __post_init__(self) -> None:
         validate.choice("test", self.test, TESTS)
@@ -53,6 +54,7 @@ class LoadingSpec:
         validate.number("vtk_every", self.vtk_every, 0, 10**9, integer=True, unit="steps")
         validate.number("density_scaling", self.density_scaling, 1, 1000)
         validate.number("fast_rate_factor", self.fast_rate_factor, 1, 100)
+        validate.number("fast_rate_until_broken", self.fast_rate_until_broken, 1e-4, 0.5)
 
 
 @dataclass(frozen=True)

@@ -51,7 +51,6 @@ CONTROLS = {
     "seating_max_steps": 40000,
     "seating_checkpoint_steps": 2000,   # seating steps between checkpoints (a multiple of servo_interval)
     "gauge_fraction": 0.5,         # the strain gauge: discs in the central half of width and height
-    "fast_rate_until_broken": 0.001,   # the fast start (fast_rate_factor) ends once this share of bonds broke
     "progress_records": 40,        # curve records between progress lines while loading
     "checkpoint_records": 800,     # curve records between test checkpoints (20,000 steps)
 }
@@ -158,6 +157,7 @@ class Yade:
             vtk_every=int(ld.vtk_every),
             density_scaling=ld.density_scaling,
             fast_rate_factor=ld.fast_rate_factor,
+            fast_rate_until_broken=ld.fast_rate_until_broken,
             grip_height_m=sp.coarse_diameter_mm[1] * MM,
         )
         p.update(CONTROLS)

@@ -28,6 +28,8 @@ RUNS = {
     "uct_fast": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct", **FAST)),
     "uct_fast_half_rate": RunSpec(specimen=SPEC, loading=LoadingSpec(
         test="uct", strain_rate_per_s=BASE_RATE / 2, **FAST)),
+    "uct_fast_late_switch": RunSpec(specimen=SPEC, loading=LoadingSpec(
+        test="uct", **(FAST | {"fast_rate_until_broken": 0.02}))),
     "triaxial": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.2)),
     "triaxial_0": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.0)),
     "triaxial_0.4": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.4)),

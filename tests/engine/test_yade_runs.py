@@ -271,6 +271,22 @@ def test_density_scaling_and_a_fast_start_cut_the_steps_and_stay_quasi_static(ru
     assert 0 < summary["rate_switch_axial_strain"] < fast["axial_strain_at_peak"]
 
 
+def test_the_fast_start_lasts_until_its_share_of_the_bonds_has_broken(runs):
+    """fast_rate_until_broken: the platen slows only once that share of the bonds has broken, so
+    a larger share keeps the fast rate to a larger strain."""
+    switch = {}
+    for name in ("uct_fast", "uct_fast_late_switch"):
+        curve, result, _, _ = load(runs[name], "uct")
+        summary = json.loads((runs[name] / "summary.json").read_text())
+        share = json.loads((runs[name] / "spec.json").read_text())["loading"]["fast_rate_until_broken"]
+        broken = curve.loc[curve["iter"] == summary["rate_switch_iter"], "bonds_broken"].iloc[0]
+        assert broken >= share * result["n_bonds_initial"]
+        before = curve[curve["iter"] < summary["rate_switch_iter"]]["bonds_broken"].max()
+        assert before < share * result["n_bonds_initial"]   # and not before
+        switch[name] = summary["rate_switch_axial_strain"]
+    assert switch["uct_fast_late_switch"] > switch["uct_fast"]
+
+
 def test_a_run_is_drawn_with_its_curve_and_its_cracks(runs):
     paths = report.run_figures(runs["uct_fast"])
     assert [p.name for p in paths] == ["curve.png", "cracks.png"]

@@ -79,6 +79,7 @@ def test_missing_template_value_is_an_error_not_a_blank():
     ({"test": "triaxial", "sigma3_MPa": -0.1}, "sigma3_MPa"),
     ({"test": "uct", "sigma3_MPa": 0.2}, "sigma3_MPa"),
     ({"test": "uct", "strain_rate_per_s": float("inf")}, "strain_rate_per_s"),
+    ({"test": "uct", "fast_rate_until_broken": 0.9}, "fast_rate_until_broken"),
 ])
 def test_loading_values_are_validated_before_any_deck(kwargs, field):
     with pytest.raises(InputError) as err:
@@ -88,8 +89,10 @@ def test_loading_values_are_validated_before_any_deck(kwargs, field):
 
 def test_every_spec_value_reaches_the_deck():
     run = golden_runs()["triaxial"]
-    params = Yade().test_params(replace(run, loading=replace(run.loading, sigma3_MPa=0.4)))
+    params = Yade().test_params(replace(run, loading=replace(run.loading, sigma3_MPa=0.4,
+                                                             fast_rate_until_broken=0.02)))
     assert params["sigma3_Pa"] == pytest.approx(4e5)
+    assert params["fast_rate_until_broken"] == 0.02
     assert params["bond_tensile_Pa"] == pytest.approx(0.3e6)
     assert params["friction_rad"] == pytest.approx(0.5235987755982988)
 
