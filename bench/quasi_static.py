@@ -43,6 +43,8 @@ def main() -> None:
                         help="comma-separated density_scaling:fast_rate_factor[:fast_rate_until_broken]")
     parser.add_argument("--specimen", default=None, help="a specimen built beforehand (one seed)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1,
+                        help="engine threads of each test (a paper-size twin alone on both cores)")
     parser.add_argument("--out", default=None, help="keep the runs here (default: a temporary dir)")
     parser.add_argument("--json", default=None, help="write the table here")
     args = parser.parse_args()
@@ -58,7 +60,8 @@ def main() -> None:
                 loading = LoadingSpec(test="uct", strain_rate_per_s=rate * factor,
                                       density_scaling=d, fast_rate_factor=f, fast_rate_until_broken=t)
                 sp = specimen.profile(args.profile).specimen(args.H, seed=seed)
-                jobs[(d, f, t, seed, factor)] = RunSpec(specimen=sp, loading=loading)
+                jobs[(d, f, t, seed, factor)] = RunSpec(specimen=sp, loading=loading,
+                                                        timeout_s=6 * 3600, test_threads=args.threads)
     cache = None if args.specimen else root / "specimens"
     with ThreadPoolExecutor(max_workers=args.workers) as pool:
         futures = {key: pool.submit(one_run, spec, root / "D{}_F{}_T{}_s{}_r{}".format(*key), cache,

@@ -2,13 +2,15 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
 
-from . import __version__, executor, runner, specimen
+from . import __version__, executor, runner, specimen, validate
 from .analysis import study
 from .engines import get_engine
 from .errors import InputError, RfcaError
@@ -148,6 +150,9 @@ def _campaign(args: argparse.Namespace) -> int:
     if args.restore_only and not args.archive:
         raise InputError("--restore-only", "set", "only with --archive ARCHIVE (what to restore)")
     camp = campaign_file.load(Path(args.file))
+    if args.test_threads is not None:   # a machine's choice, not the campaign's (not in run hashes)
+        camp = dataclasses.replace(camp, test_threads=validate.number(
+            "--test-threads", args.test_threads, 1, os.cpu_count() or 1, integer=True))
     started = time.time()
     table = executor.run_campaign(camp, Path(args.out), scheduler=args.scheduler,
                                   workers=args.workers, progress=args.progress,
@@ -170,7 +175,6 @@ def _calibrate(args: argparse.Namespace) -> int:
                   else base.lab_conversion)
     problem = calibrate.problem_from(Path(args.measured), base, args.at, args.param, args.seeds,
                                      args.tolerance, conversion)
-    from . import validate
     budget = validate.number("--budget", args.budget, 1, 500, integer=True)
     summary = calibrate.Calibration(problem, Path(args.out), args.specimen_cache).run(
         budget, scheduler=args.scheduler, workers=args.workers, validate=not args.no_validate)
@@ -194,7 +198,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _diagnose(args: argparse.Namespace) -> int:
-    from . import campaign as campaign_file, diagnose, measured, validate
+    from . import campaign as campaign_file, diagnose, measured
     base = campaign_file.load(Path(args.campaign))
     conversion = (measured.Conversion(*args.grain_densities) if args.grain_densities
                   else base.lab_conversion)
@@ -311,6 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--workers", type=int, default=None,
                       help="embedded cluster size (default: one engine process per core)")
     camp.add_argument("--progress", choices=executor.PROGRESS_MODES, default="bar")
+    camp.add_argument("--test-threads", type=int, default=None,
+                      help="engine threads per test, instead of the campaign file's test_threads "
+                      "(say 1 for two runs side by side, each reproducible)")
     camp.add_argument("--specimen-cache", default=None,
                       help="specimen cache directory shared by several campaigns (default: "
                       "OUT/specimens); a specimen's key holds only what shapes its packing")

@@ -141,3 +141,24 @@ def test_only_h_outside_the_campaign_is_refused_before_anything_is_written(tmp_p
                      "--only-H", "0.3,0.5"]) != 0
     err = capsys.readouterr().err
     assert "--only-H" in err and "0.5" in err and "[0.3, 0.6]" in err and not out.exists()
+
+
+def test_test_threads_overrides_the_campaign_file_within_the_machines_cores(tmp_path, capsys,
+                                                                           monkeypatch):
+    import os
+
+    import pandas as pd
+
+    from rfca import cli, executor
+    out = tmp_path / "c"
+    assert cli.main(["campaign", str(CAMPAIGNS / "smoke.toml"), "--out", str(out),
+                     "--test-threads", str((os.cpu_count() or 1) + 1)]) != 0
+    assert "--test-threads" in capsys.readouterr().err and not out.exists()
+    seen = []
+    monkeypatch.setattr(executor, "run_campaign", lambda camp, *a, **k: seen.append(camp)
+                        or pd.DataFrame({"status": []}))
+    paper = CAMPAIGNS / "paper_uct.toml"   # two threads per test in the file
+    assert {s.test_threads for s in campaign.load(paper).run_specs()} == {2}
+    assert cli.main(["campaign", str(paper), "--out", str(out), "--test-threads", "1",
+                     "--progress", "quiet"]) == 0
+    assert {s.test_threads for s in seen[0].run_specs()} == {1}
