@@ -53,6 +53,7 @@ def main() -> None:
     settings = [(*(float(x) for x in s.split(":")), until_default)[:3] for s in args.settings.split(",")]
     seeds = [1] if args.specimen else list(range(1, args.seeds + 1))
     rate = LoadingSpec(test="uct").strain_rate_per_s
+    setting = ["density_scaling", "fast_rate_factor", "fast_rate_until_broken"]
     jobs = {}
     for d, f, t in settings:
         for seed in seeds:
@@ -67,10 +68,9 @@ def main() -> None:
         futures = {key: pool.submit(one_run, spec, root / "D{}_F{}_T{}_s{}_r{}".format(*key), cache,
                                     Path(args.specimen) if args.specimen else None)
                    for key, spec in jobs.items()}
-        rows = [dict(zip(("density_scaling", "fast_rate_factor", "fast_rate_until_broken", "seed", "rate_factor"), key),
+        rows = [dict(zip((*setting, "seed", "rate_factor"), key),
                      **future.result()) for key, future in futures.items()]
     table = pd.DataFrame(rows)
-    setting = ["density_scaling", "fast_rate_factor", "fast_rate_until_broken"]
     full, half = (table[table["rate_factor"] == r].set_index([*setting, "seed"]) for r in (1.0, 0.5))
     plain = (full.xs((1.0, 1.0, until_default), level=(0, 1, 2))["steps"]
              if (1.0, 1.0, until_default) in settings else None)

@@ -262,8 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="loading timestep in multiples of the true-mass one, each disc's inertia "
                           "scaled to match (1: true masses, the default)")
     run.add_argument("--fast-rate-factor", type=float, default=None,
-                     help="the platen runs this many times faster until the first bonds break "
-                          "(default 1)")
+                     help="the platen runs this many times faster until the share "
+                          "--fast-rate-until-broken of the bonds has broken (default 1)")
     run.add_argument("--fast-rate-until-broken", type=float, default=None,
                      help="the share of the bonds whose breaking ends the fast start "
                           f"(default {LoadingSpec.fast_rate_until_broken})")
