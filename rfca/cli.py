@@ -476,6 +476,11 @@ def main(argv: list[str] | None = None) -> int:
     except RfcaError as exc:
         print(f"rfca: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # The runs' own handlers have already put each attempt in place (runner.end_failed_attempt)
+        print("rfca: interrupted: finished runs are kept and interrupted ones keep their last "
+              "checkpoint; rerun the same command to resume", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

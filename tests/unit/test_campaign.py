@@ -162,3 +162,14 @@ def test_test_threads_overrides_the_campaign_file_within_the_machines_cores(tmp_
     assert cli.main(["campaign", str(paper), "--out", str(out), "--test-threads", "1",
                      "--progress", "quiet"]) == 0
     assert {s.test_threads for s in seen[0].run_specs()} == {1}
+
+
+def test_ctrl_c_ends_with_what_to_do_not_a_traceback(tmp_path, capsys, monkeypatch):
+    from rfca import cli, executor
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(executor, "run_campaign", interrupted)
+    assert cli.main(["campaign", str(CAMPAIGNS / "smoke.toml"), "--out", str(tmp_path / "c"),
+                     "--progress", "quiet"]) == 130
+    assert "rerun the same command to resume" in capsys.readouterr().err
