@@ -18,6 +18,14 @@ from .runspec import RunSpec
 from .workspace import write_text_atomic
 
 PROGRESS_MODES = ("bar", "jsonl", "quiet")
+# Dask's housekeeping in an embedded cluster, which runs beside the engines on the same cores:
+# its defaults wake every 10-100 ms (event-loop ticks, the profiler, the memory and system
+# monitors), about 15% of a core for a two-worker pool, for a dashboard and memory limits that
+# rfca's pool does not use (bench/pool_overhead.py measures it).
+QUIET_DASK = {"distributed.admin.tick.interval": "1s",
+              "distributed.worker.profile.enabled": False,
+              "distributed.worker.memory.monitor-interval": "1s",
+              "distributed.admin.system-monitor.interval": "5s"}
 
 
 def specimen_task(spec_dict: dict, specimen_cache: str) -> str:
@@ -92,9 +100,11 @@ class RunPool:
     scheduler, started on first use (a resumed campaign with nothing left starts nothing) and
     closed on exit. Campaigns, calibration and diagnosis all run their DEM runs through it."""
 
-    def __init__(self, scheduler: str | None = None, workers: int | None = None) -> None:
+    def __init__(self, scheduler: str | None = None, workers: int | None = None,
+                 dask_config: dict | None = None) -> None:
         self.scheduler, self.workers = scheduler, workers or os.cpu_count() or 1
-        self._client = self._cluster = None
+        self.dask_config = QUIET_DASK if dask_config is None else dask_config
+        self._client = self._cluster = self._config = None
 
     def __enter__(self) -> "RunPool":
         return self
@@ -104,13 +114,18 @@ class RunPool:
             self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+        if self._config is not None:
+            self._config.__exit__(None, None, None)
 
     def client(self):
+        import dask
         from dask.distributed import Client, LocalCluster
         if self._client is None:
             if self.scheduler:
                 self._client = Client(self.scheduler)
             else:
+                # for the pool's life: the nannies hand it to the worker processes they spawn
+                self._config = dask.config.set(self.dask_config)
                 self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
                                              processes=True, host="127.0.0.1",
                                              dashboard_address=None)

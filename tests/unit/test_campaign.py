@@ -173,3 +173,13 @@ def test_ctrl_c_ends_with_what_to_do_not_a_traceback(tmp_path, capsys, monkeypat
     assert cli.main(["campaign", str(CAMPAIGNS / "smoke.toml"), "--out", str(tmp_path / "c"),
                      "--progress", "quiet"]) == 130
     assert "rerun the same command to resume" in capsys.readouterr().err
+
+
+def test_the_embedded_pool_hands_its_quiet_housekeeping_to_the_worker_processes():
+    import dask
+
+    from rfca.executor import QUIET_DASK, RunPool
+    with RunPool(workers=1) as pool:
+        seen = pool.client().run(lambda: {k: dask.config.get(k) for k in QUIET_DASK})
+    assert list(seen.values()) == [QUIET_DASK]
+    assert dask.config.get("distributed.worker.profile.enabled") is True   # put back on exit
