@@ -96,6 +96,9 @@ def test_compare_averages_seeds_and_tests_the_gap_against_the_noise():
     assert out.loc[(0.3, "E_gauge_MPa"), "gap_p_value"] > 0.5   # 370 against 372: noise
     # the unconfined biaxial test stands in only where there is no UCT
     assert out.loc[(0.5, "peak_MPa"), "sim_test"] == "triaxial"
+    # and a condition with neither stays the measured test, with no simulation
+    none = measured.compare(sim[sim["test"] == "uct"], m).set_index(["H_measured", "quantity"])
+    assert none.loc[(0.5, "peak_MPa"), ["sim_test", "n_sim"]].tolist() == ["uct", 0]
     rms = measured.rms_gap_pct(out.reset_index())
     assert rms["peak_MPa"] == pytest.approx(math.sqrt(((0.9 / 1.292 - 1) ** 2
                                                        + (1.4 / 1.429 - 1) ** 2) / 2) * 100)
