@@ -315,6 +315,7 @@ def lab_comparison(compare: pd.DataFrame, also: dict[str, pd.DataFrame] | None =
                     ax.annotate(f"{r['gap_pct']:+.0f}%", (r["H_measured"], r["sim_mean"]),
                                 textcoords="offset points", xytext=(0, 6), ha="center",
                                 fontsize=7, color=f"C{i}")
+        ax.margins(y=0.12)   # room for the gap labels above the highest points
         _finish(ax, "fine fraction H, as measured (-)", QUANTITY_LABELS.get(q, q), legend=True)
     fig.tight_layout()
     return fig
