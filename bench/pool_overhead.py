@@ -1,8 +1,8 @@
 """Benchmark: the CPU that rfca's embedded Dask pool burns while its workers wait on engines,
 with Dask's default housekeeping against rfca's (executor.QUIET_DASK), alternated in one
-invocation. Each worker runs a stand-in engine (`sleep`, then the completion marker, through runner.execute as a run does), so
-every CPU second counted (this process and its worker processes, the stand-ins left out) is one
-taken from the engines on the same cores.
+invocation. Each worker runs a stand-in engine (`sleep`, then the completion marker) through
+runner.execute as a run does, so every CPU second counted (this process and its worker
+processes, the stand-ins left out) is one taken from the engines on the same cores.
 
     .venv/bin/python bench/pool_overhead.py [--workers 2] [--seconds 30] [--rounds 2] [--json F]
 """

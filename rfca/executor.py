@@ -19,9 +19,9 @@ from .workspace import write_text_atomic
 
 PROGRESS_MODES = ("bar", "jsonl", "quiet")
 # Dask's housekeeping in an embedded cluster, which runs beside the engines on the same cores:
-# its defaults wake every 10-100 ms (event-loop ticks, the profiler, the memory and system
-# monitors), about 15% of a core for a two-worker pool, for a dashboard and memory limits that
-# rfca's pool does not use (bench/pool_overhead.py measures it).
+# its defaults wake every 10-500 ms (event-loop ticks, the profiler, the memory and system
+# monitors), about 19% of a core for a two-worker pool against 2% with these, for a dashboard and
+# memory limits that rfca's pool does not use (bench/pool_overhead.py).
 QUIET_DASK = {"distributed.admin.tick.interval": "1s",
               "distributed.worker.profile.enabled": False,
               "distributed.worker.memory.monitor-interval": "1s",
@@ -98,7 +98,8 @@ class Progress:
 class RunPool:
     """Runs on Dask: an embedded LocalCluster (loopback only, no dashboard) or an existing
     scheduler, started on first use (a resumed campaign with nothing left starts nothing) and
-    closed on exit. Campaigns, calibration and diagnosis all run their DEM runs through it."""
+    closed on exit. Campaigns, calibration and diagnosis all run their DEM runs through it.
+    ``dask_config``: the embedded cluster's Dask settings (default QUIET_DASK; {} for Dask's own)."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None,
                  dask_config: dict | None = None) -> None:

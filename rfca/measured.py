@@ -212,8 +212,9 @@ def _simulated(results: pd.DataFrame, test: str, h: float, s3: float) -> tuple[p
     done = results[(results["status"] == "done") & np.isclose(results["fine_fraction"], h)
                    & np.isclose(results["sigma3_MPa"], s3)]
     sim = done[done["test"] == test]
-    if sim.empty and test == "uct" and (done["test"] == "triaxial").any():
-        sim, test = done[done["test"] == "triaxial"], "triaxial"
+    biaxial = done[done["test"] == "triaxial"]
+    if sim.empty and test == "uct" and not biaxial.empty:
+        sim, test = biaxial, "triaxial"
     return sim, test
 
 
