@@ -67,6 +67,47 @@ def _progress():
     return show
 
 
+# Each subcommand's one line (in `rfca --help` and atop its own --help) and its example.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("one test on one specimen, into a self-describing run directory",
+            "rfca run --test uct -H 0.3 --profile tiny --out runs/first"),
+    "specimen": ("fill and compact a specimen only, and report it",
+                 "rfca specimen -H 0.3 --profile tiny --out runs/specimen"),
+    "campaign": ("run a campaign file (resumable), then fit and report",
+                 "rfca campaign campaigns/smoke.toml --out runs/smoke"),
+    "status": ("done, failed (with the reason), running and pending runs of a campaign",
+               "rfca status runs/smoke"),
+    "fit": ("Mohr-Coulomb per H and the relations E(H, sigma3), c(H), phi(H) from a campaign "
+            "directory or a CSV (fine_fraction, sigma3_MPa, peak_MPa[, E_MPa, seed])",
+            "rfca fit runs/smoke"),
+    "contacts": ("contact-type and crack statistics of one run directory",
+                 "rfca contacts runs/first"),
+    "report": ("the campaign's self-contained HTML report (DIR/report/)",
+               "rfca report runs/smoke --lab campaigns/data/lab_uct_cui2025.csv"),
+    "calibrate": ("find the micro-parameters that reproduce measured strength and stiffness "
+                  "(resumable: rerun the same command)",
+                  "rfca calibrate --measured campaigns/data/lab_uct_cui2025.csv "
+                  "--campaign campaigns/smoke.toml --at 0.3 --out runs/calibration"),
+    "diagnose": ("where the model and measurements disagree, which effect of the library the "
+                 "data support, and the held-out gap with it added (resumable)",
+                 "rfca diagnose --measured campaigns/data/lab_uct_cui2025.csv "
+                 "--campaign runs/calibration/calibrated.toml --seeds 3 --out runs/diagnosis"),
+    "design": ("mix design from a prototype rock: targets by similarity, the H meeting them from "
+               "the fitted relations, the batch recipe; options override the TOML file's values",
+               "rfca design campaigns/designs/weathered_rock.toml --out runs/design"),
+    "effects": ("the effect library: each effect's physics, [options] key, off value, plausible "
+                "range and unit", "rfca effects --json"),
+    "profiles": ("list the specimen profiles and what each scales", "rfca profiles"),
+}
+
+
+def _command(sub: argparse._SubParsersAction, name: str) -> argparse.ArgumentParser:
+    """A subcommand with its one line as help and description, and its example as epilog."""
+    line, example = COMMANDS[name]
+    return sub.add_parser(name, help=line, description=line, epilog=f"example:\n  {example}",
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
 PACKER_HELP = ("the engine that fills and compacts the specimen (default: the profile's; "
                "the tests are always YADE's)")
 
@@ -245,16 +286,21 @@ def _profiles(_: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rfca", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="rfca", description="DEM design of similar materials: YADE and LIGGGHTS decks, "
+        "campaigns on Dask, fits, reports, calibration, diagnosis and mix design.",
+        epilog="'rfca COMMAND --help' describes a command, with an example.")
     parser.add_argument("--version", action="version", version=f"rfca {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, title="commands",
+                                metavar="COMMAND")
 
-    run = sub.add_parser("run", help="one test on one specimen, into a self-describing directory")
-    run.add_argument("--test", choices=TESTS, required=True)
+    run = _command(sub, "run")
+    run.add_argument("--test", choices=TESTS, required=True, help="the laboratory test to run")
     run.add_argument("-H", type=float, required=True, help="fine-aggregate fraction, in (0, 1)")
     run.add_argument("--sigma3", type=float, default=0.0, help="confining stress, MPa (triaxial)")
-    run.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES))
-    run.add_argument("--seed", type=int, default=1)
+    run.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES),
+                     help="specimen size and grain scaling ('rfca profiles'; default tiny)")
+    run.add_argument("--seed", type=int, default=1, help="seed of the specimen's packing")
     run.add_argument("--packer", default=None, choices=specimen.PACKERS, help=PACKER_HELP)
     run.add_argument("--strain-rate", type=float, default=None,
                      help=f"axial strain rate, 1/s (default {LoadingSpec.strain_rate_per_s})")
@@ -277,44 +323,44 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--threads", type=int, default=1,
                      help="engine threads of the test (YADE's OpenMP): faster on paper-size "
                           "specimens, not bit-reproducible above 1 (default 1)")
-    run.add_argument("--out", required=True)
+    run.add_argument("--out", required=True, help="run directory (created, or resumed)")
     run.add_argument("--specimen", default=None,
                      help="a specimen directory from 'rfca specimen' with the same -H, --profile "
                      "and --seed, used instead of building one (for the hours-long paper packings)")
     run.set_defaults(func=_run)
 
-    spc = sub.add_parser("specimen", help="fill and compact a specimen only, and report it")
-    spc.add_argument("-H", type=float, required=True)
-    spc.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES))
-    spc.add_argument("--seed", type=int, default=1)
+    spc = _command(sub, "specimen")
+    spc.add_argument("-H", type=float, required=True, help="fine-aggregate fraction, in (0, 1)")
+    spc.add_argument("--profile", default="tiny", choices=sorted(specimen.PROFILES),
+                     help="specimen size and grain scaling ('rfca profiles'; default tiny)")
+    spc.add_argument("--seed", type=int, default=1, help="seed of the packing")
     spc.add_argument("--packer", default=None, choices=specimen.PACKERS, help=PACKER_HELP)
-    spc.add_argument("--timeout", type=float, default=7200.0)
+    spc.add_argument("--timeout", type=float, default=7200.0, help="engine timeout, s")
     spc.add_argument("--threads", type=int, default=None,
                      help="engine threads (YADE) or MPI ranks (LIGGGHTS) for one build (default: "
                      "the packer's: YADE 1, as 2 give only 1.24x on 48,000 discs; LIGGGHTS every "
                      "core from 10,000 discs); with more than 1 the packing is not bit-reproducible")
-    spc.add_argument("--out", required=True)
+    spc.add_argument("--out", required=True, help="specimen directory (created, or resumed)")
     spc.set_defaults(func=_specimen)
 
-    fit = sub.add_parser("fit", help="Mohr-Coulomb per H and the relations E(H, sigma3), c(H), "
-                         "phi(H) from a campaign directory or a CSV (fine_fraction, sigma3_MPa, "
-                         "peak_MPa[, E_MPa, seed])")
-    fit.add_argument("path")
+    fit = _command(sub, "fit")
+    fit.add_argument("path", help="a campaign directory or a results CSV")
     fit.add_argument("--out", default=None, help="fits.json path (default: beside the input)")
     fit.set_defaults(func=_fit)
 
-    con = sub.add_parser("contacts", help="contact-type and crack statistics of one run directory")
-    con.add_argument("run_dir")
+    con = _command(sub, "contacts")
+    con.add_argument("run_dir", help="a run directory")
     con.set_defaults(func=_contacts)
 
-    camp = sub.add_parser("campaign", help="run a campaign file (resumable), then fit and report")
-    camp.add_argument("file")
+    camp = _command(sub, "campaign")
+    camp.add_argument("file", help="the campaign file (TOML)")
     camp.add_argument("--out", required=True, help="campaign directory (created or resumed)")
     camp.add_argument("--scheduler", default=None,
                       help="address of an existing Dask scheduler (default: an embedded cluster)")
     camp.add_argument("--workers", type=int, default=None,
                       help="embedded cluster size (default: one engine process per core)")
-    camp.add_argument("--progress", choices=executor.PROGRESS_MODES, default="bar")
+    camp.add_argument("--progress", choices=executor.PROGRESS_MODES, default="bar",
+                      help="a progress bar, a JSON line per event, or nothing (default bar)")
     camp.add_argument("--test-threads", type=int, default=None,
                       help="engine threads per test, instead of the campaign file's test_threads "
                       "(say 1 for two runs side by side, each reproducible)")
@@ -331,12 +377,11 @@ def build_parser() -> argparse.ArgumentParser:
                       "running nothing")
     camp.add_argument("--only-H", dest="only_h", type=_fractions, default=None,
                       help="comma-separated fine fractions: run only their runs now (a campaign "
-                      "taken in steps, say one session each); the tables, fits and report cover "
+                      "taken in steps, as much as a machine can run at a time); the tables, fits and report cover "
                       "the whole campaign")
     camp.set_defaults(func=_campaign)
 
-    cal = sub.add_parser("calibrate", help="find the micro-parameters that reproduce measured "
-                         "strength and stiffness (resumable: rerun the same command)")
+    cal = _command(sub, "calibrate")
     cal.add_argument("--measured", required=True, help="measured data: a laboratory table (H, "
                      "ucs_MPa, E_MPa[, ucs_std_MPa, E_std_MPa]) or the long format "
                      "(fine_fraction, sigma3_MPa, test, quantity, value[, std])")
@@ -366,9 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--workers", type=int, default=None, help="embedded cluster size")
     cal.set_defaults(func=_calibrate)
 
-    dia = sub.add_parser("diagnose", help="where the model and measurements disagree, which "
-                         "effect of the library the data support, and the held-out gap with it "
-                         "added (resumable: rerun the same command)")
+    dia = _command(sub, "diagnose")
     dia.add_argument("--measured", required=True, help="measured data, either format of "
                      "'rfca calibrate --measured'")
     dia.add_argument("--campaign", required=True, help="the base campaign (e.g. calibrated.toml)")
@@ -389,22 +432,20 @@ def build_parser() -> argparse.ArgumentParser:
     dia.add_argument("--workers", type=int, default=None, help="embedded cluster size")
     dia.set_defaults(func=_diagnose)
 
-    st = sub.add_parser("status", help="done, failed (with the reason), running and pending runs")
-    st.add_argument("dir")
+    st = _command(sub, "status")
+    st.add_argument("dir", help="a campaign directory")
     st.add_argument("-v", "--verbose", action="store_true", help="list every run")
     st.set_defaults(func=_status)
 
-    rep = sub.add_parser("report", help="the campaign's self-contained HTML report (DIR/report/)")
-    rep.add_argument("dir")
+    rep = _command(sub, "report")
+    rep.add_argument("dir", help="a campaign directory")
     rep.add_argument("--lab", default=None, help="laboratory UCT data (columns H, ucs_MPa, E_MPa)")
     rep.set_defaults(func=_report)
 
-    prof = sub.add_parser("profiles", help="list the specimen profiles and what each scales")
+    prof = _command(sub, "profiles")
     prof.set_defaults(func=_profiles)
 
-    des = sub.add_parser("design", help="mix design from a prototype rock: targets by similarity, "
-                         "the H meeting them from the fitted relations, the batch recipe (paper "
-                         "section 5); options override the TOML file's values")
+    des = _command(sub, "design")
     des.add_argument("file", nargs="?", default=None, help="a design TOML file (optional)")
     des.add_argument("--out", required=True, help="directory for design.json and design.png")
     for flag, key, kind, text in (
@@ -439,8 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("--H-range", dest="H_range", type=float, nargs=2, default=None,
                      metavar=("H_LO", "H_HI"), help="DEM H range searched (default: the fitted)")
     des.set_defaults(func=_design)
-    eff = sub.add_parser("effects", help="the effect library: for each effect its physics, the "
-                         "[options] key that switches it on, its off value, plausible range and unit")
+    eff = _command(sub, "effects")
     eff.add_argument("--json", action="store_true", help="print it as JSON")
     eff.set_defaults(func=_effects)
     return parser
