@@ -1,13 +1,18 @@
-"""Many runs on Dask distributed: an embedded LocalCluster (one single-threaded engine process per
+"""Many runs on Dask distributed: an embedded cluster (one single-threaded engine process per
 core) or an existing scheduler; bounded retries; progress as a bar, JSON lines, or nothing."""
 from __future__ import annotations
 
 import json
+import logging
 import os
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+
+import dask
+from distributed import Client, Nanny, Scheduler, SpecCluster, Worker
+from distributed.security import Security
 
 from . import archive as archive_
 from . import results, runner
@@ -15,9 +20,14 @@ from .campaign import Campaign
 from .engines import get_engine
 from .errors import InputError, RfcaError
 from .runspec import RunSpec
-from .workspace import write_text_atomic
+from .workspace import (SPEC_FILE, STATUS_FILE, gzip_in_place, keep_only, write_json_atomic,
+                        write_text_atomic)
 
 PROGRESS_MODES = ("bar", "jsonl", "quiet")
+# what a finished run keeps: every file ("all", a campaign's) or what the analysis of
+# calibration and diagnosis reads ("analysis", keep_analysis)
+RUN_LAYOUTS = ("all", "analysis")
+KEPT_FILE = "kept.json"
 # Dask's housekeeping in an embedded cluster, which runs beside the engines on the same cores:
 # its defaults wake every 10-500 ms (event-loop ticks, the profiler, the memory and system
 # monitors), about 19% of a core for a two-worker pool against 2% with these, for a dashboard and
@@ -35,12 +45,35 @@ def specimen_task(spec_dict: dict, specimen_cache: str) -> str:
     return str(runner.cached_specimen(spec, engine, engine.profile(), Path(specimen_cache))[0])
 
 
-def run_task(spec_dict: dict, run_dir: str, specimen_cache: str, _specimen: str = "") -> dict:
+def run_task(spec_dict: dict, run_dir: str, specimen_cache: str, _specimen: str = "",
+             layout: str = "all", drawn: bool = False) -> dict:
     """One run on a worker; raises on failure so that Dask retries it. ``_specimen`` is the
-    specimen task's result: passing it makes Dask start the run only once its specimen exists."""
+    specimen task's result: passing it makes Dask start the run only once its specimen exists.
+    ``layout`` "analysis": the finished run keeps only what the analysis reads (keep_analysis)."""
     spec = RunSpec.from_dict(spec_dict)
     result = runner.run(spec, Path(run_dir), specimen_cache=Path(specimen_cache))
+    if layout == "analysis" and result["status"] == "done":
+        keep_analysis(Path(run_dir), spec, drawn)
     return {"run_hash": spec.run_hash(), "status": result["status"]}
+
+
+def keep_analysis(run: Path, spec: RunSpec, drawn: bool) -> None:
+    """Reduce a finished run to what calibration and diagnosis read and the records that say what
+    it was: spec, status, result, the engine's summary and echo, the deck, its log, the specimen's
+    record, cracks.csv and curve.csv (gzipped: the same numbers, a quarter of the bytes); for a
+    run the report draws (``drawn``), its particles and contact table too. The raw engine tables,
+    the contact tables, the specimen's copy (it stays in the specimen cache) and vtk/ go; the
+    files left out are listed in KEPT_FILE."""
+    from .report import network_snapshot
+    records = (SPEC_FILE, STATUS_FILE, "result.json", "summary.json", "echo.json", "engine.log",
+               "cracks.csv", "curve.csv.gz", "specimen/specimen.json", "specimen/stages.json")
+    keep = {*records, *get_engine(spec.engine).test_inputs(spec), KEPT_FILE}
+    if drawn:
+        keep |= {"particles.csv", network_snapshot(run)}
+    if (run / "curve.csv").is_file():
+        gzip_in_place(run / "curve.csv")
+    left_out = keep_only(run, keep)
+    write_json_atomic(run / KEPT_FILE, {"layout": "analysis", "left_out": left_out})
 
 
 class Progress:
@@ -95,16 +128,42 @@ class Progress:
             self.bar.close()
 
 
+class _NoHTTP:
+    """A Dask node without the HTTP server distributed starts on every scheduler and worker (the
+    dashboard, /health, /metrics): rfca's pool reads none of it, and any process on the machine
+    could reach it."""
+
+    def start_http_server(self, *_, **__) -> None:
+        pass
+
+
+class PoolScheduler(_NoHTTP, Scheduler):
+    """The embedded cluster's scheduler: TLS only, no HTTP server."""
+
+
+class PoolWorker(_NoHTTP, Worker):
+    """The embedded cluster's worker (spawned by its nanny): TLS only, no HTTP server."""
+
+
 class RunPool:
-    """Runs on Dask: an embedded LocalCluster (loopback only, no dashboard) or an existing
-    scheduler, started on first use (a resumed campaign with nothing left starts nothing) and
-    closed on exit. Campaigns, calibration and diagnosis all run their DEM runs through it.
-    ``dask_config``: the embedded cluster's Dask settings (default QUIET_DASK; {} for Dask's own)."""
+    """Runs on Dask: an embedded cluster or an existing scheduler, started on first use (a resumed
+    campaign with nothing left starts nothing) and closed on exit. Campaigns, calibration and
+    diagnosis all run their DEM runs through it.
+
+    The embedded cluster listens on 127.0.0.1 only, over TLS with certificates made for it in
+    memory (``Security.temporary()``): a process without them cannot connect, so no other process
+    on the machine can hand its workers code to run. It starts no HTTP server unless
+    ``dashboard`` is set (then the scheduler's, on 127.0.0.1). An external ``scheduler`` is
+    reached with Dask's own security configuration (distributed.comm.tls.*; docs/security-and-
+    disk.md). ``dask_config``: the embedded cluster's Dask settings (default QUIET_DASK; {} for
+    Dask's own). ``layout``: what each finished run keeps (RUN_LAYOUTS)."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None,
-                 dask_config: dict | None = None) -> None:
+                 dask_config: dict | None = None, dashboard: bool = False,
+                 layout: str = "all") -> None:
         self.scheduler, self.workers = scheduler, workers or os.cpu_count() or 1
         self.dask_config = QUIET_DASK if dask_config is None else dask_config
+        self.dashboard, self.layout = dashboard, layout
         self._client = self._cluster = self._config = None
 
     def __enter__(self) -> "RunPool":
@@ -118,27 +177,40 @@ class RunPool:
         if self._config is not None:
             self._config.__exit__(None, None, None)
 
-    def client(self):
-        import dask
-        from dask.distributed import Client, LocalCluster
+    def client(self) -> Client:
         if self._client is None:
             if self.scheduler:
-                self._client = Client(self.scheduler)
+                self._client = Client(self.scheduler)   # Security() from Dask's configuration
             else:
                 # for the pool's life: the nannies hand it to the worker processes they spawn
                 self._config = dask.config.set(self.dask_config)
-                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                             processes=True, host="127.0.0.1",
-                                             dashboard_address=None)
+                self._cluster = self._embedded_cluster()
                 self._client = Client(self._cluster)
+                if self.dashboard:
+                    print(f"rfca: Dask dashboard at {self._client.dashboard_link}",
+                          file=sys.stderr, flush=True)
         return self._client
+
+    def _embedded_cluster(self) -> SpecCluster:
+        """One single-threaded worker process per engine, its nanny and the scheduler, all on
+        127.0.0.1 over TLS with one set of temporary certificates."""
+        security = Security.temporary()
+        common = {"host": "127.0.0.1", "protocol": "tls://", "security": security}
+        scheduler = ({"cls": Scheduler, "options": {**common, "dashboard": True,
+                                                    "dashboard_address": "127.0.0.1:8787"}}
+                     if self.dashboard else {"cls": PoolScheduler, "options": common})
+        worker = {"cls": Nanny, "options": {**common, "nthreads": 1, "worker_class": PoolWorker,
+                                            "dashboard": False, "silence_logs": logging.WARN}}
+        return SpecCluster(scheduler=scheduler, workers={i: worker for i in range(self.workers)},
+                           worker=worker, security=security, silence_logs=logging.WARN)
 
     def run(self, specs: list[RunSpec], out: Path, specimen_cache: Path, retries: int = 1,
             progress: str = "bar", archive: Path | None = None) -> None:
         """Run every spec not yet done into ``out``/runs/<hash>, the specimens built once each
         in ``specimen_cache`` (shared by every caller that names the same cache). With an
         ``archive``, each run is archived as it finishes (rfca.archive)."""
-        drawn = archive_.drawn_runs(specs) if archive is not None else set()
+        drawn = (archive_.drawn_runs(specs) if archive is not None or self.layout == "analysis"
+                 else set())
         todo = [s for s in specs if results.run_state(out, s.run_hash())[0] != "done"]
         bar = Progress(progress, total=len(specs), done=len(specs) - len(todo),
                        workers=self.workers)
@@ -158,8 +230,9 @@ class RunPool:
                 # longest runs first (more discs, more confinement): no long run starts last
                 cost = int(1000 * (1 + s.loading.sigma3_MPa) * s.specimen.fine_fraction)
                 future = client.submit(run_task, s.to_dict(), str(results.run_dir(out, s.run_hash())),
-                                       cache, specimens[key], key=f"rfca-run-{s.run_hash()}",
-                                       priority=cost, retries=retries, pure=False)
+                                       cache, specimens[key], self.layout, s.run_hash() in drawn,
+                                       key=f"rfca-run-{s.run_hash()}", priority=cost,
+                                       retries=retries, pure=False)
                 futures[future] = s.run_hash()
             for future in as_completed(futures):
                 run_hash = futures[future]

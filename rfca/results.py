@@ -86,7 +86,10 @@ def curves_table(campaign_dir: Path, table: pd.DataFrame) -> pd.DataFrame:
     """Every done run's curve in one long table keyed by run_hash, H, sigma3, test and seed."""
     frames = []
     for row in table[table["status"] == "done"].itertuples():
-        curve = pd.read_csv(Path(campaign_dir) / row.run_dir / "curve.csv")
+        run = Path(campaign_dir) / row.run_dir
+        # gzipped in the runs of calibration and diagnosis (executor.keep_analysis)
+        curve = pd.read_csv(run / "curve.csv" if (run / "curve.csv").is_file()
+                            else run / "curve.csv.gz")
         curve.insert(0, "run_hash", row.run_hash)
         curve.insert(1, "test", row.test)
         curve.insert(2, "fine_fraction", row.fine_fraction)

@@ -168,3 +168,38 @@ def end_attempt(staging: Path, final: Path, status: dict,
         return
     publish(staging, final)
     remove_dead_staging(final)
+
+
+def gzip_in_place(path: Path) -> Path:
+    """Replace ``path`` with ``path``.gz (written aside and renamed, then the original removed,
+    so that a kill leaves one whole copy or both); the same bytes for the same content."""
+    import gzip
+    target = path.with_name(path.name + ".gz")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{target.name}.")
+    with os.fdopen(fd, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw,
+                                                   mtime=0) as dst, open(path, "rb") as src:
+        shutil.copyfileobj(src, dst)
+    os.replace(tmp, target)
+    path.unlink()
+    return target
+
+
+def keep_only(directory: Path, keep: set[str]) -> list[str]:
+    """Remove every file of ``directory`` whose path relative to it is not in ``keep``, and the
+    folders left empty; returns what was removed."""
+    removed = []
+    for path in sorted(directory.rglob("*"), reverse=True):   # a folder after its files
+        name = str(path.relative_to(directory))
+        if path.is_dir():
+            if not any(path.iterdir()):
+                path.rmdir()
+        elif name not in keep:
+            path.unlink()
+            removed.append(name)
+    return sorted(removed)
+
+
+def disk_bytes(path: Path) -> int:
+    """The bytes the files below ``path`` take on disk (allocated blocks, as du counts them)."""
+    return sum(p.lstat().st_blocks * 512 for p in Path(path).rglob("*") if not p.is_symlink()) \
+        if Path(path).exists() else 0

@@ -1,0 +1,66 @@
+"""The embedded Dask cluster accepts only rfca's own client: TLS with certificates made in memory
+for it, every socket on 127.0.0.1, no HTTP server unless the dashboard is asked for."""
+from __future__ import annotations
+
+import os
+
+import psutil
+import pytest
+from distributed import Client
+from distributed.security import Security
+
+from rfca.executor import RunPool
+
+
+def listening(pid: int) -> list[tuple[str, int]]:
+    """(address, port) of every socket listening in process ``pid`` and its children."""
+    root = psutil.Process(pid)
+    return [(s.laddr.ip, s.laddr.port) for p in (root, *root.children(recursive=True))
+            for s in p.net_connections(kind="inet") if s.status == psutil.CONN_LISTEN]
+
+
+def refused(address: str, **client_args) -> bool:
+    try:
+        Client(address, timeout="5s", **client_args).close()
+    except (OSError, TypeError):   # the handshake fails; TypeError: tls:// without a context
+        return True
+    return False
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with RunPool(workers=1) as pool:
+        pool.client()
+        yield pool
+
+
+def test_rfca_s_own_client_runs_tasks_on_the_embedded_cluster(pool):
+    assert pool.client().submit(sum, [1, 2, 3]).result() == 6
+
+
+@pytest.mark.parametrize("scheme, client_args", [
+    ("tcp://", {}), ("tls://", {}), ("tls://", {"security": Security.temporary()})],
+    ids=["plain tcp", "tls without a certificate", "tls with another certificate"])
+def test_a_client_without_the_pool_s_certificate_is_refused(pool, scheme, client_args):
+    address = pool.client().scheduler.address
+    assert address.startswith("tls://127.0.0.1:")
+    assert refused(address.replace("tls://", scheme), **client_args)
+
+
+def test_every_socket_is_tls_on_the_loopback_and_none_serves_http(pool):
+    sockets = listening(os.getpid())
+    info = pool.client().scheduler_info()
+    addresses = [info["address"], *info["workers"], *(w["nanny"] for w in info["workers"].values())]
+    assert all(a.startswith("tls://127.0.0.1:") for a in addresses)
+    ports = {int(a.rsplit(":", 1)[1]) for a in addresses}
+    assert {ip for ip, _ in sockets} == {"127.0.0.1"}
+    assert {port for _, port in sockets} == ports   # the scheduler, the nanny, the worker
+    assert "dashboard" not in info["services"]
+    assert all(not w["services"] for w in info["workers"].values())
+
+
+def test_the_dashboard_is_served_on_the_loopback_only_when_asked_for():
+    with RunPool(workers=1, dashboard=True) as pool:
+        link = pool.client().dashboard_link
+        assert link.startswith("http://127.0.0.1:")
+        assert "dashboard" in pool.client().scheduler_info()["services"]
