@@ -1,4 +1,4 @@
-# The baseline of issue 14's facts, for bench/deck_vs_bare.py: a bonded lattice of N equal discs
+# The reference lattice, for bench/deck_vs_bare.py: a bonded lattice of N equal discs
 # (CohFrictMat, ScGeom6D, CohFrictPhys, CohesionMoment, local damping 0.7), square (four bonds per
 # inner disc) or hexagonal (six), between two platens, the top one moving down, stepped STEPS
 # times in one O.run(n, True) with nothing recorded.

@@ -1,6 +1,6 @@
 """Benchmark: particle-steps per second of rfca's generated UCT deck against two bare YADE
 scripts run side by side in one invocation (ratios, not seconds: these machines are noisy): one
-with the same discs, bonds and engines (bare_uct.py), and issue 14's baseline, a bonded square
+with the same discs, bonds and engines (bare_uct.py), and the reference baseline, a bonded square
 lattice of as many equal discs (bare_lattice.py). The deck's rate is its loading loop's (steps
 over the loop's wall time, recording included); bonding and set-up are reported apart.
 

@@ -1,13 +1,13 @@
 """Benchmark: how often `rfca diagnose` names a hidden effect, how often it names one that is not
-there, and how much the held-out gap shrinks, on the tiny twin problem of the issue (3 H, 4
+there, and how much the held-out gap shrinks, on the tiny twin problem (3 H, 4
 seeds, UCT + tension + triaxial at 0.4 MPa; campaigns/diagnose_tiny.toml).
 
 Two parts, in one invocation:
 
 * DEM trials: for each case (a hidden effect and value, or none) "measured" data made by rfca on
   its own seeds (4 per trial, never the diagnosis' 1-4) plus 3% noise, then a whole diagnosis
-  with real confirmation reruns. The first trial runs from nothing (its wall time is the issue's
-  45-minute figure); the others reuse its screening runs (content-addressed, hard-linked), so
+  with real confirmation reruns. The first trial runs from nothing (its wall time is the figure to
+  hold under 45 minutes); the others reuse its screening runs (content-addressed, hard-linked), so
   each costs its truth runs and its held-out reruns.
 * A power curve from the first trial's real screen: the surrogate's signatures and the DEM's own
   seed scatter make synthetic measurements at effect sizes that move the most affected quantity
