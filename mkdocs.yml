@@ -14,6 +14,7 @@ validation:
   anchors: warn
 theme:
   name: material
+  font: false                 # the system's fonts: the site works offline
   features:
     - navigation.sections
     - navigation.top
