@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Set up what is missing (also headless Chromium, which the report test drives), then run the
+# Set up what is missing (also headless Chromium, which the report and documentation tests drive;
+# the documentation tests drive it through playwright, installed by setup.sh), then run the
 # whole test suite: unit tests, and real-engine tests on tiny specimens.
 set -euo pipefail
 cd "$(dirname "$0")/.."
