@@ -11,6 +11,10 @@ from .errors import InputError
 from .specimen import REFERENCE_FINE_FRACTION
 
 BOND_AREA_LAWS = ("pfc2d", "yade")
+# "cohesive": YADE's CohFrictPhys bond (breaks on its normal or shear force over its area, no
+# moment); "parallel": PFC's linear parallel bond (a bending moment in the tensile criterion, the
+# linear contact in parallel acting in compression only; docs/parallel-bond.md).
+BOND_MODELS = ("cohesive", "parallel")
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,8 @@ OPTION_RANGES: dict[str, tuple[float, float, str]] = {
     "bond_strength_weibull_modulus": (1.0, 100.0, ""),   # or 0: all bonds equally strong
     "fine_bond_strength_factor": (0.01, 100.0, ""),
     "porosity_slope_per_H": (-0.2, 0.2, "per unit H"),
+    "bond_moment_factor": (0.0, 1.0, ""),
+    "bond_radius_multiplier": (0.1, 1.0, ""),
 }
 
 
@@ -65,6 +71,9 @@ class ModelOptions:
     """Physical effects as named switches and knobs (rfca/effects.py lists them with their
     physics, off values and plausible ranges; docs/mapping.md says how each reaches the deck)."""
 
+    bond_model: str = "cohesive"          # BOND_MODELS: YADE's cohesive bond or PFC's parallel bond
+    bond_moment_factor: float = 1.0       # parallel bond: beta of sigma = F/A + beta |M| R / I
+    bond_radius_multiplier: float = 1.0   # parallel bond: lambda, bond radius = lambda min(R1, R2)
     bond_area_law: str = "pfc2d"          # bond area 2 min(R) t (PFC2D) or min(R)^2 (YADE's own)
     rolling_resistance: bool = False      # moment law at contacts (CohFrictMat.momentRotationLaw)
     rolling_stiffness: float = 0.25       # alphaKr: kr = alphaKr * ks * R1 R2
@@ -78,7 +87,11 @@ class ModelOptions:
     porosity_slope_per_H: float = 0.0     # porosity changed by slope * (H - 0.3) before bonding
 
     def __post_init__(self) -> None:
+        validate.choice("bond_model", self.bond_model, BOND_MODELS)
         validate.choice("bond_area_law", self.bond_area_law, BOND_AREA_LAWS)
+        if self.bond_model == "parallel" and self.bond_area_law != "pfc2d":
+            raise InputError("bond_area_law", self.bond_area_law, "'pfc2d' with bond_model = "
+                             "'parallel' (its area is 2 bond_radius_multiplier min(R) t)")
         if not isinstance(self.rolling_resistance, bool):
             raise InputError("rolling_resistance", self.rolling_resistance, "true or false")
         for name, (lo, hi, unit) in OPTION_RANGES.items():

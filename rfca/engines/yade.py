@@ -53,6 +53,7 @@ CONTROLS = {
     "gauge_fraction": 0.5,         # the strain gauge: discs in the central half of width and height
     "progress_records": 40,        # curve records between progress lines while loading
     "checkpoint_records": 800,     # curve records between test checkpoints (20,000 steps)
+    "pbond_update_interval": 25,   # steps between parallel-bond updates (docs/parallel-bond.md)
 }
 
 
@@ -143,6 +144,9 @@ class Yade:
             bond_cohesion_Pa=m.bond_cohesion_MPa * MPA,
             bond_area_pfc2d=o.bond_area_law == "pfc2d",
             bond_gap_factor=o.bond_gap_factor,
+            bond_model=o.bond_model,
+            bond_moment_factor=o.bond_moment_factor,
+            bond_radius_multiplier=o.bond_radius_multiplier,
             fine_stiffness_factor=o.fine_stiffness_factor,
             fine_bond_strength_factor=o.fine_bond_strength_factor,
             binder_dilution_factor=binder_dilution_factor(sp, o.binder_dilution_exponent),
@@ -191,6 +195,45 @@ class Yade:
                              contacts=contacts, summary=summary,
                              snapshots={part: _read_csv(workdir / name, f"snapshot_{part}")
                                         for part, name in SNAPSHOT_FILES.items()})
+
+    # ---- bond check: one parallel bond to failure, against its closed form ----------------
+    BOND_CHECK_CASES = ("tension", "shear", "shear_compressed", "bending", "cantilever")
+
+    def bond_check_inputs(self, case: str, material: Material, options: ModelOptions, *,
+                          radius1_mm: float, radius2_mm: float, speed_m_s: float = 0.0,
+                          spin_rad_s: float = 0.0, force_rate_N_s: float = 0.0,
+                          compression_mm: float = 0.0, initial_overlap_mm: float = 0.0,
+                          max_steps: int = 200000,
+                          update_interval: int = CONTROLS["pbond_update_interval"]) -> dict[str, str]:
+        """The deck ``bond_check.py``: discs of these radii bonded by the parallel bond of
+        ``material`` and ``options`` (bond_model is taken as 'parallel'), loaded as ``case``."""
+        from .. import validate
+        validate.choice("case", case, self.BOND_CHECK_CASES)
+        p = {"case": case, "radius1_m": validate.number("radius1_mm", radius1_mm, 0, 100, lo_open=True) * MM,
+             "radius2_m": validate.number("radius2_mm", radius2_mm, 0, 100, lo_open=True) * MM,
+             "initial_overlap_m": validate.number("initial_overlap_mm", initial_overlap_mm, 0, 1) * MM,
+             "compression_m": validate.number("compression_mm", compression_mm, 0, 1) * MM,
+             "speed_m_s": validate.number("speed_m_s", speed_m_s, 0, 10),
+             "spin_rad_s": validate.number("spin_rad_s", spin_rad_s, 0, 1e3),
+             "force_rate_N_s": validate.number("force_rate_N_s", force_rate_N_s, 0, 1e6),
+             "max_steps": validate.number("max_steps", max_steps, 1, 1e7, integer=True),
+             "thickness_m": material.thickness_mm * MM, "wall_half_thickness_m": 0.0,
+             "density_kg_m3": material.density_kg_m3, "local_damping": material.local_damping,
+             "friction_rad": math.radians(material.friction_angle_deg),
+             "contact_modulus_Pa": material.linear_contact_modulus_MPa * MPA,
+             "bond_modulus_Pa": material.bond_modulus_MPa * MPA,
+             "contact_kn_over_ks": material.contact_kn_over_ks,
+             "bond_kn_over_ks": material.bond_kn_over_ks,
+             "bond_tensile_Pa": material.bond_tensile_strength_MPa * MPA,
+             "bond_cohesion_Pa": material.bond_cohesion_MPa * MPA,
+             "bond_moment_factor": options.bond_moment_factor,
+             "bond_radius_multiplier": options.bond_radius_multiplier,
+             "rolling_resistance": False, "rolling_stiffness": 0.0, "rolling_strength": 0.0,
+             "timestep_safety": CONTROLS["timestep_safety"],
+             "pbond_update_interval": validate.number("update_interval", update_interval, 1,
+                                                      1e6, integer=True)}
+        return {"bond_check.py": self._render("bond_check.py.j2", "bond_check.py",
+                                              f"parallel bond check: {case}", p)}
 
     def _render(self, template: str, deck_name: str, title: str, params: dict) -> str:
         from .. import __version__

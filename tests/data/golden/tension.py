@@ -1,5 +1,5 @@
 # rfca deck for YADE: 'tension test'
-# Rendered by rfca '0.1.0'. Rerun it by hand in this directory with
+# Rendered by rfca '0.2.0'. Rerun it by hand in this directory with
 #     unshare -rn yade -n -x 'tension.py'
 # (unshare -rn gives YADE a private network namespace, so its built-in Python and XMLRPC
 # servers cannot be reached). Every value below is SI: m, Pa, N, kg, s, rad.
@@ -16,7 +16,10 @@ P = {
     'bond_cohesion_Pa': 1500000.0,
     'bond_gap_factor': 1.15,
     'bond_kn_over_ks': 1.2,
+    'bond_model': 'cohesive',
     'bond_modulus_Pa': 296000000.0,
+    'bond_moment_factor': 1.0,
+    'bond_radius_multiplier': 1.0,
     'bond_strength_seed': 1,
     'bond_strength_weibull_modulus': 0.0,
     'bond_tensile_Pa': 300000.0,
@@ -43,6 +46,7 @@ P = {
     'max_axial_strain': 0.05,
     'min_strain_for_stop': 0.0005,
     'packing_csv': 'specimen/packing.csv',
+    'pbond_update_interval': 25,
     'platen_friction_rad': 0.0,
     'porosity_change': 0.0,
     'post_peak_drop': 0.3,
@@ -166,6 +170,99 @@ def check_finite(*values):
         print('RFCA_NAN at iteration %d' % O.iter)
         sys.stdout.flush()
         sys.exit(3)
+
+
+# PFC's linear parallel bond (Potyondy and Cundall 2004; PFC 6 "linearpbond"), bond_model =
+# 'parallel', on YADE's cohesive contact. A bond of radius Rb = lambda min(R1, R2), area
+# A = 2 Rb t and inertia I = 2 Rb^3 t / 3 acts in parallel with the linear contact:
+#     bond:    F_b = kn_b (u - u0), dF_bs = -ks_b du_s, M = -(kn_b / A) I theta   (elastic)
+#     contact: F_c = kn_c u while the discs overlap (u > 0), nothing in tension
+# and breaks when sigma = -F_b / A + beta |M| Rb / I reaches its tensile strength, or when
+# |F_bs| / A reaches c + (F_b / A) tan(phi). YADE's CohFrictPhys has one spring per direction
+# and checks -F > normalAdhesion and |F_s| > shearAdhesion + F tan every step: the deck sets
+# those so that they are PFC's criteria, with the moment and the contact's overlap read every
+# pbond_update_interval steps (the only lag: docs/parallel-bond.md measures its error). A
+# tensile break erases the interaction (a new contact forms if the discs still overlap); after a
+# shear break the update strips the bond's stiffness, shear share and moment, leaving the contact.
+KN_C, KS_C, KN_B, KS_B, UN0, AREA, INERTIA, RADIUS, TENSILE, COHESION, TOUCHING = range(11)
+pbonds = {}   # (id1, id2) -> the bond's record (indices above), intact parallel bonds only
+
+
+def parallel_bond(i, kn_contact, ks_contact, kn_bond, ks_bond, area, inertia, radius, tensile,
+                  cohesion):
+    """Install a parallel bond on interaction i, stress-free at the current overlap, and return
+    its record. Its bending acts from the rotations at bonding (YADE's initRotations)."""
+    rec = [kn_contact, ks_contact, kn_bond, ks_bond, i.geom.penetrationDepth, area, inertia,
+           radius, tensile, cohesion, None]
+    i.phys.momentRotationLaw, i.phys.fragile, i.phys.cohesionBroken = True, True, False
+    i.phys.kr, i.phys.ktw = kn_bond / area * inertia, 0.0
+    i.phys.maxRollPl = -1.0   # the bond bends elastically until it breaks
+    i.phys.moment_bending = Vector3(0, 0, 0)
+    refresh_parallel_bond(i, rec)
+    return rec
+
+
+def set_bond_regime(i, rec, touching):
+    """The springs for whether the discs overlap: F = kn_b (u - u0) + kn_c u with the contact,
+    kn_b (u - u0) without it (PFC's linear contact carries no tension)."""
+    if rec[TOUCHING] and not touching:
+        i.phys.shearForce = i.phys.shearForce * (rec[KS_B] / i.phys.ks)   # the contact's share goes
+    i.phys.kn = rec[KN_B] + (rec[KN_C] if touching else 0.0)
+    i.phys.ks = rec[KS_B] + (rec[KS_C] if touching else 0.0)
+    i.phys.unp = rec[KN_B] * rec[UN0] / i.phys.kn
+    rec[TOUCHING] = touching
+
+
+def refresh_parallel_bond(i, rec):
+    """Set the strengths YADE's law checks every step to PFC's criteria at the current moment and
+    overlap: -F > A (sigma_c - beta |M| Rb / I) - F_c, and |F_s| > (ks / ks_b)(A c + F_b tan)."""
+    un = i.geom.penetrationDepth
+    if (un > 0) != rec[TOUCHING]:
+        set_bond_regime(i, rec, un > 0)
+    contact = rec[KN_C] * un if un > 0 else 0.0
+    area, tan_bond = rec[AREA], math.tan(P['friction_rad'])
+    moment_stress = P['bond_moment_factor'] * i.phys.moment_bending.norm() * rec[RADIUS] / rec[INERTIA]
+    i.phys.normalAdhesion = area * (rec[TENSILE] - moment_stress) - contact
+    share = i.phys.ks / rec[KS_B]   # the whole shear force over the bond's
+    i.phys.tangensOfFrictionAngle = share * tan_bond
+    i.phys.shearAdhesion = share * (area * rec[COHESION] - contact * tan_bond)
+
+
+def strip_parallel_bond(i, rec):
+    """A bond broken in shear leaves the linear contact alone: its stiffness, its share of the
+    shear force, no moment and no strength (YADE's law already zeroed the adhesions)."""
+    i.phys.shearForce = i.phys.shearForce * (rec[KS_C] / i.phys.ks)
+    i.phys.kn, i.phys.ks, i.phys.unp = rec[KN_C], rec[KS_C], 0.0
+    i.phys.tangensOfFrictionAngle = math.tan(P['friction_rad'])
+    i.phys.moment_bending = Vector3(0, 0, 0)
+    if P['rolling_resistance']:   # back to the rolling resistance of an unbonded contact
+        i.phys.kr = P['rolling_stiffness'] * i.phys.ks * i.geom.refR1 * i.geom.refR2
+        i.phys.maxRollPl = P['rolling_strength'] * min(i.geom.refR1, i.geom.refR2)
+    else:
+        i.phys.kr, i.phys.momentRotationLaw = 0.0, False
+
+
+def update_parallel_bonds():
+    """Every pbond_update_interval steps: refresh each intact bond, strip the ones broken in shear
+    and forget the ones gone (broken in tension)."""
+    for key in list(pbonds):
+        i = O.interactions[key[0], key[1]] if O.interactions.has(key[0], key[1]) else None
+        if i is None or not i.isReal:
+            del pbonds[key]
+        elif i.phys.cohesionBroken:
+            strip_parallel_bond(i, pbonds.pop(key))
+        else:
+            refresh_parallel_bond(i, pbonds[key])
+
+
+def parallel_bond_state():
+    """The intact bonds' records as JSON can keep them (a checkpoint's part)."""
+    return [[key[0], key[1]] + rec for key, rec in sorted(pbonds.items())]
+
+
+def restore_parallel_bonds(rows):
+    pbonds.clear()
+    pbonds.update({(row[0], row[1]): row[2:] for row in rows})
 
 
 # A checkpoint is the whole simulation with the deck's own state (JSON in its O.tags) in one file;
@@ -460,6 +557,7 @@ def checkpoint():
     loaded_s += started - loop_start
     state = {name: globals()[name] for name in STATE}
     state['intact'] = sorted(intact)
+    state['pbonds'] = parallel_bond_state()
     state.update({name: sorted(globals()[name].items()) for name in ID_KEYED})
     state['dt'], state['previous_dt'] = O.dt, stepper.previousDt
     save_checkpoint(state)
@@ -474,6 +572,7 @@ def resume():
     saved = load_checkpoint()
     globals().update({name: saved[name] for name in STATE})
     globals()['intact'] = {tuple(key) for key in saved['intact']}
+    restore_parallel_bonds(saved['pbonds'])
     globals().update({name: {int(k): v for k, v in saved[name]} for name in ID_KEYED})
     discs = list(range(first_disc, first_disc + n_discs))
     disc_class = {i: (FINE if O.bodies[i].material.label == 'fine' else COARSE) for i in discs}
@@ -578,23 +677,37 @@ else:
         r1, r2 = O.bodies[i.id1].shape.radius, O.bodies[i.id2].shape.radius
         fa, fb = class_factor[disc_class[i.id1]], class_factor[disc_class[i.id2]]
         shape = (2.0 * fa * fb / (fa + fb)) * 2.0 * min(r1, r2) * THICKNESS / (r1 + r2)
-        i.phys.kn = (P['contact_modulus_Pa'] + P['bond_modulus_Pa']) * shape
-        i.phys.ks = (P['contact_modulus_Pa'] / P['contact_kn_over_ks']
-                     + P['bond_modulus_Pa'] / P['bond_kn_over_ks']) * shape
-        if P['rolling_resistance']:
-            i.phys.kr = P['rolling_stiffness'] * i.phys.ks * r1 * r2
-        area = 2.0 * min(r1, r2) * THICKNESS if P['bond_area_pfc2d'] else min(r1, r2) ** 2
         factor = P['binder_dilution_factor'] * strength_factor[key]
         if FINE in (disc_class[i.id1], disc_class[i.id2]):
             factor *= P['fine_bond_strength_factor']
-        i.phys.normalAdhesion = P['bond_tensile_Pa'] * factor * area
-        i.phys.shearAdhesion = P['bond_cohesion_Pa'] * factor * area
-        i.phys.unp = i.geom.penetrationDepth
-        i.phys.cohesionBroken = False
+        tensile, cohesion = P['bond_tensile_Pa'] * factor, P['bond_cohesion_Pa'] * factor
+        if P['bond_model'] == 'parallel':
+            # PFC's parallel bond: its own area 2 Rb t and stiffness E_b / (R1 + R2) per unit area,
+            # beside the linear contact of modulus E_c (the contact's form is shape * E_c)
+            radius = P['bond_radius_multiplier'] * min(r1, r2)
+            area = 2.0 * radius * THICKNESS
+            kn_contact, kn_bond = P['contact_modulus_Pa'] * shape, P['bond_modulus_Pa'] * shape * P['bond_radius_multiplier']
+            pbonds[key] = parallel_bond(i, kn_contact, kn_contact / P['contact_kn_over_ks'], kn_bond,
+                                        kn_bond / P['bond_kn_over_ks'], area,
+                                        2.0 * radius ** 3 * THICKNESS / 3.0, radius, tensile, cohesion)
+        else:
+            i.phys.kn = (P['contact_modulus_Pa'] + P['bond_modulus_Pa']) * shape
+            i.phys.ks = (P['contact_modulus_Pa'] / P['contact_kn_over_ks']
+                         + P['bond_modulus_Pa'] / P['bond_kn_over_ks']) * shape
+            if P['rolling_resistance']:
+                i.phys.kr = P['rolling_stiffness'] * i.phys.ks * r1 * r2
+            area = 2.0 * min(r1, r2) * THICKNESS if P['bond_area_pfc2d'] else min(r1, r2) ** 2
+            i.phys.normalAdhesion = tensile * area
+            i.phys.shearAdhesion = cohesion * area
+            i.phys.unp = i.geom.penetrationDepth
+            i.phys.cohesionBroken = False
         intact.add(key)
-        bond_rows.append((key[0], key[1], area, i.phys.normalAdhesion / area, i.phys.shearAdhesion / area))
+        bond_rows.append((key[0], key[1], area, tensile, cohesion))
     bond_rows.sort()
     n_bonds_initial = len(intact)
+    if P['bond_model'] == 'parallel':
+        O.engines = O.engines + [PyRunner(command='update_parallel_bonds()', label='pbond_runner',
+                                          iterPeriod=P['pbond_update_interval'])]
     if P['porosity_change'] != 0:
         # The mould's overlaps pushed during the bonding step: start at rest. An expanded packing had
         # no contact for the time stepper to size the timestep by, so size it by the bonds (each
