@@ -389,17 +389,19 @@ class Calibration:
         return self.evaluations / f"{index:03d}.json"
 
     def run(self, budget: int, scheduler: str | None = None, workers: int | None = None,
-            say=None, validate: bool = True) -> dict:
+            say=None, validate: bool = True, dashboard: bool = False,
+            layout: str = "analysis") -> dict:
         """Evaluate until converged or ``budget`` evaluations, then write the results; with
         ``validate``, also run calibrated.toml (every measured H, the calibration's seeds) into
-        this directory and compare it with every measured row."""
+        this directory and compare it with every measured row. ``layout``: what each finished
+        run keeps (executor.RUN_LAYOUTS; by default what the calibration reads)."""
         say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self.check_inputs()
         self.evaluations.mkdir(exist_ok=True)
         shutil.copyfile(self.problem.targets.source, self.out / "measured.csv")
         evaluated: list[dict] = []
         started = time.time()
-        with RunPool(scheduler, workers) as pool:
+        with RunPool(scheduler, workers, dashboard=dashboard, layout=layout) as pool:
             for index in range(budget):
                 path = self.record(index)
                 rec = json.loads(path.read_text()) if path.exists() else None

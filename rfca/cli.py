@@ -8,6 +8,8 @@ import math
 import os
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from . import __version__, executor, runner, specimen, validate
@@ -112,6 +114,65 @@ PACKER_HELP = ("the engine that fills and compacts the specimen (default: the pr
                "the tests are always YADE's)")
 
 
+# the fields a command's flags fill, and the flag to name when a value is refused
+SPECIMEN_FLAGS = {"fine_fraction": "-H", "seed": "--seed", "threads": "--threads",
+                  "timeout_s": "--timeout"}
+RUN_FLAGS = {**SPECIMEN_FLAGS, "sigma3_MPa": "--sigma3", "strain_rate_per_s": "--strain-rate",
+             "density_scaling": "--density-scaling", "fast_rate_factor": "--fast-rate-factor",
+             "fast_rate_until_broken": "--fast-rate-until-broken",
+             "post_peak_drop": "--post-peak-drop", "vtk_every": "--vtk-every",
+             "test_threads": "--threads"}
+GRAIN_DENSITY_FLAGS = {"rho_fine_g_cm3": "--grain-densities FINE",
+                       "rho_coarse_g_cm3": "--grain-densities COARSE"}
+
+
+@contextmanager
+def _named_by_flags(flags: dict[str, str]) -> Iterator[None]:
+    """An InputError about one of these fields (field -> the flag that gave its value) names the
+    flag the user typed rather than the field it fills."""
+    try:
+        yield
+    except InputError as exc:
+        if exc.field not in flags:
+            raise
+        raise InputError(flags[exc.field], exc.value, exc.allowed) from None
+
+
+def _workers(args: argparse.Namespace) -> int | None:
+    """--workers: the embedded cluster's size (None: one per core)."""
+    return None if args.workers is None else validate.number("--workers", args.workers, 1,
+                                                             integer=True)
+
+
+def _conversion(args: argparse.Namespace, base):
+    """The grain densities of --grain-densities, else the campaign's conversion."""
+    from . import measured
+    if not args.grain_densities:
+        return base.lab_conversion
+    conversion = measured.Conversion(*args.grain_densities)
+    with _named_by_flags(GRAIN_DENSITY_FLAGS):
+        conversion.dem_fraction(0.5)   # checks both densities, before any file is read
+    return conversion
+
+
+def _report_disk(out: Path) -> None:
+    """The disk the command's runs and specimens take (docs/security-and-disk.md)."""
+    from .workspace import disk_bytes
+    runs = [p for p in (out / "runs").iterdir() if p.is_dir()] if (out / "runs").is_dir() else []
+    total = disk_bytes(out / "runs")
+    print(f"disk: {len(runs)} runs take {total / 1e6:.1f} MB in {out / 'runs'}"
+          + (f" ({total / len(runs) / 1e6:.2f} MB a run)" if runs else "")
+          + f", specimens {disk_bytes(out / 'specimens') / 1e6:.1f} MB, "
+          f"{disk_bytes(out) / 1e6:.1f} MB in all")
+
+
+DASHBOARD_HELP = ("serve Dask's dashboard on 127.0.0.1 (default: no HTTP server; the cluster "
+                  "accepts only rfca's own TLS client)")
+KEEP_RUNS_HELP = ("what each finished run keeps: 'analysis' (default), what this command reads "
+                  "(records, curve, cracks; no VTK, raw tables or contact tables), or 'all', "
+                  "every file of a campaign's run")
+
+
 def _specimen_spec(args: argparse.Namespace) -> specimen.SpecimenSpec:
     """The specimen of -H, --profile, --seed and --packer (default: the profile's packer)."""
     packer = {"packer": args.packer} if args.packer else {}
@@ -119,15 +180,15 @@ def _specimen_spec(args: argparse.Namespace) -> specimen.SpecimenSpec:
 
 
 def _run(args: argparse.Namespace) -> int:
-    spec = _specimen_spec(args)
     optional = {"strain_rate_per_s": args.strain_rate, "vtk_every": args.vtk_every,
                 "density_scaling": args.density_scaling, "fast_rate_factor": args.fast_rate_factor,
                 "fast_rate_until_broken": args.fast_rate_until_broken,
                 "post_peak_drop": args.post_peak_drop}
-    loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
-                          **{k: v for k, v in optional.items() if v is not None})
-    run_spec = RunSpec(specimen=spec, loading=loading, timeout_s=args.timeout,
-                       test_threads=args.threads)
+    with _named_by_flags(RUN_FLAGS):
+        loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
+                              **{k: v for k, v in optional.items() if v is not None})
+        run_spec = RunSpec(specimen=_specimen_spec(args), loading=loading,
+                           timeout_s=args.timeout, test_threads=args.threads)
     result = runner.run(run_spec, Path(args.out), progress=_progress(),
                         specimen_dir=Path(args.specimen) if args.specimen else None)
     keys = ("status", "E_MPa", "E_R2", "peak_MPa", "axial_strain_at_peak", "n_particles",
@@ -141,9 +202,12 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _specimen(args: argparse.Namespace) -> int:
-    spec = _specimen_spec(args)
-    threads = args.threads or get_engine(spec.packer).default_threads(
-        sum(specimen.particle_counts(spec)))
+    with _named_by_flags(SPECIMEN_FLAGS):
+        spec = _specimen_spec(args)
+        validate.number("timeout_s", args.timeout, *validate.TIMEOUT_S, unit="s")
+        threads = (args.threads if args.threads is not None else
+                   get_engine(spec.packer).default_threads(sum(specimen.particle_counts(spec))))
+        validate.number("threads", threads, 1, os.cpu_count() or 1, integer=True)
     summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout,
                                       progress=_progress(), threads=threads)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
@@ -196,11 +260,12 @@ def _campaign(args: argparse.Namespace) -> int:
             "--test-threads", args.test_threads, 1, os.cpu_count() or 1, integer=True))
     started = time.time()
     table = executor.run_campaign(camp, Path(args.out), scheduler=args.scheduler,
-                                  workers=args.workers, progress=args.progress,
+                                  workers=_workers(args), progress=args.progress,
                                   specimen_cache=Path(args.specimen_cache) if args.specimen_cache
                                   else None,
                                   archive=Path(args.archive) if args.archive else None,
-                                  only_h=() if args.restore_only else args.only_h)
+                                  only_h=() if args.restore_only else args.only_h,
+                                  dashboard=args.dashboard)
     counts = table["status"].value_counts().to_dict()
     if args.progress != "quiet":
         print(f"campaign {camp.name}: {len(table)} runs, {counts.get('done', 0)} done, "
@@ -210,15 +275,14 @@ def _campaign(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from . import calibrate, campaign as campaign_file, measured
+    from . import calibrate, campaign as campaign_file
     base = campaign_file.load(Path(args.campaign))
-    conversion = (measured.Conversion(*args.grain_densities) if args.grain_densities
-                  else base.lab_conversion)
     problem = calibrate.problem_from(Path(args.measured), base, args.at, args.param, args.seeds,
-                                     args.tolerance, conversion)
+                                     args.tolerance, _conversion(args, base))
     budget = validate.number("--budget", args.budget, 1, 500, integer=True)
     summary = calibrate.Calibration(problem, Path(args.out), args.specimen_cache).run(
-        budget, scheduler=args.scheduler, workers=args.workers, validate=not args.no_validate)
+        budget, scheduler=args.scheduler, workers=_workers(args), validate=not args.no_validate,
+        dashboard=args.dashboard, layout=args.keep_runs)
     print(("converged" if summary["converged"] else "NOT converged (best evaluation shown)")
           + f" after {summary['evaluations']} evaluations, {summary['runs']} DEM runs")
     for name, value in summary["parameters"].items():
@@ -235,23 +299,24 @@ def _calibrate(args: argparse.Namespace) -> int:
         print("the calibrated model at every measured H: RMS gap " + ", ".join(
             f"{q} {v:.1f}%" for q, v in summary["validation"]["rms_gap_pct"].items()))
     print(f"wrote {Path(args.out) / 'calibration.json'}, calibrated.toml, calibration.png")
+    _report_disk(Path(args.out))
     return 0 if summary["converged"] else 1
 
 
 def _diagnose(args: argparse.Namespace) -> int:
-    from . import campaign as campaign_file, diagnose, measured
+    from . import campaign as campaign_file, diagnose
     base = campaign_file.load(Path(args.campaign))
-    conversion = (measured.Conversion(*args.grain_densities) if args.grain_densities
-                  else base.lab_conversion)
     problem = diagnose.problem_from(Path(args.measured), base, args.effects, args.param,
-                                    args.seeds, conversion)
+                                    args.seeds, _conversion(args, base))
     budget = (None if args.budget_runs is None
               else validate.number("--budget-runs", args.budget_runs, 1, 10**6, integer=True))
     summary = diagnose.Diagnosis(problem, Path(args.out), args.specimen_cache).run(
-        budget, scheduler=args.scheduler, workers=args.workers)
+        budget, scheduler=args.scheduler, workers=_workers(args), dashboard=args.dashboard,
+        layout=args.keep_runs)
     print(diagnose.summary_text(summary))
     print(f"wrote {Path(args.out) / diagnose.RESULT_FILE}"
           + (f", {diagnose.TOML_FILE}" if summary["named_effect"] else "") + ", diagnosis.png")
+    _report_disk(Path(args.out))
     return 0
 
 
@@ -283,6 +348,36 @@ def _profiles(_: argparse.Namespace) -> int:
     for p in specimen.PROFILES.values():
         print(f"{p.name:6s} {p.scales}")
     return 0
+
+
+# 'rfca design': (flag, key, type, help) of the prototype's properties and of the other settings
+DESIGN_PROTOTYPE_FLAGS = (
+    ("--E-MPa", "E_MPa", float, "prototype elastic modulus, MPa"),
+    ("--c-MPa", "c_MPa", float, "prototype cohesion, MPa"),
+    ("--phi-deg", "phi_deg", float, "prototype friction angle, degrees"),
+    ("--unit-weight-kN-m3", "unit_weight_kN_m3", float, "prototype unit weight, kN/m3"),
+    ("--ucs-MPa", "ucs_MPa", float, "prototype uniaxial compressive strength, MPa"),
+    ("--poisson-ratio", "poisson_ratio", float, "prototype Poisson's ratio (reported)"))
+DESIGN_FLAGS = (
+    ("--geometric-scale", "geometric_scale", float, "C_L = L_prototype / L_model"),
+    ("--unit-weight-scale", "unit_weight_scale", float, "C_gamma (default 1); "
+     "C_sigma = C_L C_gamma"),
+    ("--fits", "fits", str, "fits.json or a directory holding one (rfca fit, a campaign;"
+     " default: the paper's relations, campaigns/data/relations_cui2025.json)"),
+    ("--tolerance", "tolerance", float, "relative tolerance of every target (default 0.1)"),
+    ("--sigma3", "sigma3_MPa", float, "confining stress E is read at, MPa (default 0)"),
+    ("--confidence", "confidence", float, "confidence of the relations' bands (0.95)"),
+    ("--density-table", "density_table", str, "measured mix densities, columns H (mass "
+     "fraction) and density_g_cm3 (default: Table 1)"),
+    ("--rho-fine", "rho_fine_g_cm3", float, "fine aggregate grain density, g/cm3 (2.2)"),
+    ("--rho-coarse", "rho_coarse_g_cm3", float, "coarse aggregate grain density, g/cm3 "
+     "(2.65)"),
+    ("--dem-porosity", "dem_porosity", float, "DEM specimen porosity (0.072)"),
+    ("--specimens", "n_specimens", int, "specimens in the batch (3)"),
+    ("--diameter-mm", "diameter_mm", float, "specimen diameter, mm (50)"),
+    ("--height-mm", "height_mm", float, "specimen height, mm (100)"),
+    ("--mix-density", "mix_density_g_cm3", float, "mix density in the mould, g/cm3 (2.2)"),
+    ("--allowance", "allowance", float, "extra share of the batch for losses (0.1)"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -359,6 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="address of an existing Dask scheduler (default: an embedded cluster)")
     camp.add_argument("--workers", type=int, default=None,
                       help="embedded cluster size (default: one engine process per core)")
+    camp.add_argument("--dashboard", action="store_true", help=DASHBOARD_HELP)
     camp.add_argument("--progress", choices=executor.PROGRESS_MODES, default="bar",
                       help="a progress bar, a JSON line per event, or nothing (default bar)")
     camp.add_argument("--test-threads", type=int, default=None,
@@ -409,6 +505,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "model at every measured H (default: run it and compare)")
     cal.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     cal.add_argument("--workers", type=int, default=None, help="embedded cluster size")
+    cal.add_argument("--dashboard", action="store_true", help=DASHBOARD_HELP)
+    cal.add_argument("--keep-runs", choices=executor.RUN_LAYOUTS, default="analysis",
+                     help=KEEP_RUNS_HELP)
     cal.set_defaults(func=_calibrate)
 
     dia = _command(sub, "diagnose")
@@ -430,6 +529,9 @@ def build_parser() -> argparse.ArgumentParser:
                      "jobs (default: OUT/specimens)")
     dia.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
     dia.add_argument("--workers", type=int, default=None, help="embedded cluster size")
+    dia.add_argument("--dashboard", action="store_true", help=DASHBOARD_HELP)
+    dia.add_argument("--keep-runs", choices=executor.RUN_LAYOUTS, default="analysis",
+                     help=KEEP_RUNS_HELP)
     dia.set_defaults(func=_diagnose)
 
     st = _command(sub, "status")
@@ -448,34 +550,9 @@ def build_parser() -> argparse.ArgumentParser:
     des = _command(sub, "design")
     des.add_argument("file", nargs="?", default=None, help="a design TOML file (optional)")
     des.add_argument("--out", required=True, help="directory for design.json and design.png")
-    for flag, key, kind, text in (
-            ("--E-MPa", "E_MPa", float, "prototype elastic modulus, MPa"),
-            ("--c-MPa", "c_MPa", float, "prototype cohesion, MPa"),
-            ("--phi-deg", "phi_deg", float, "prototype friction angle, degrees"),
-            ("--unit-weight-kN-m3", "unit_weight_kN_m3", float, "prototype unit weight, kN/m3"),
-            ("--ucs-MPa", "ucs_MPa", float, "prototype uniaxial compressive strength, MPa"),
-            ("--poisson-ratio", "poisson_ratio", float, "prototype Poisson's ratio (reported)")):
+    for flag, key, kind, text in DESIGN_PROTOTYPE_FLAGS:
         des.add_argument(flag, dest=f"prototype.{key}", type=kind, default=None, help=text)
-    for flag, key, kind, text in (
-            ("--geometric-scale", "geometric_scale", float, "C_L = L_prototype / L_model"),
-            ("--unit-weight-scale", "unit_weight_scale", float, "C_gamma (default 1); "
-             "C_sigma = C_L C_gamma"),
-            ("--fits", "fits", str, "fits.json or a directory holding one (rfca fit, a campaign;"
-             " default: the paper's relations, campaigns/data/relations_cui2025.json)"),
-            ("--tolerance", "tolerance", float, "relative tolerance of every target (default 0.1)"),
-            ("--sigma3", "sigma3_MPa", float, "confining stress E is read at, MPa (default 0)"),
-            ("--confidence", "confidence", float, "confidence of the relations' bands (0.95)"),
-            ("--density-table", "density_table", str, "measured mix densities, columns H (mass "
-             "fraction) and density_g_cm3 (default: Table 1)"),
-            ("--rho-fine", "rho_fine_g_cm3", float, "fine aggregate grain density, g/cm3 (2.2)"),
-            ("--rho-coarse", "rho_coarse_g_cm3", float, "coarse aggregate grain density, g/cm3 "
-             "(2.65)"),
-            ("--dem-porosity", "dem_porosity", float, "DEM specimen porosity (0.072)"),
-            ("--specimens", "n_specimens", int, "specimens in the batch (3)"),
-            ("--diameter-mm", "diameter_mm", float, "specimen diameter, mm (50)"),
-            ("--height-mm", "height_mm", float, "specimen height, mm (100)"),
-            ("--mix-density", "mix_density_g_cm3", float, "mix density in the mould, g/cm3 (2.2)"),
-            ("--allowance", "allowance", float, "extra share of the batch for losses (0.1)")):
+    for flag, key, kind, text in DESIGN_FLAGS:
         des.add_argument(flag, dest=key, type=kind, default=None, help=text)
     des.add_argument("--H-range", dest="H_range", type=float, nargs=2, default=None,
                      metavar=("H_LO", "H_HI"), help="DEM H range searched (default: the fitted)")
@@ -495,9 +572,18 @@ def _design(args: argparse.Namespace) -> int:
     for key in ("fits", "density_table"):
         if key in values:
             values[key] = str(Path(values[key]).resolve())
-    made = (design.from_toml(Path(args.file), {**overrides, **values}) if args.file
-            else design.from_mapping({}, {**overrides, **values}, where="rfca design"))
-    result = design.run(made, Path(args.out))
+    # the flags given, by the field a refusal names (the batch recipe calls the mix density
+    # density_g_cm3)
+    given = {**{f"prototype.{key}": flag for flag, key, *_ in DESIGN_PROTOTYPE_FLAGS
+                if key in overrides["prototype"]},
+             **{key: flag for flag, key, *_ in DESIGN_FLAGS if key in values},
+             **({"H_range": "--H-range"} if "H_range" in values else {})}
+    if "mix_density_g_cm3" in values:
+        given["density_g_cm3"] = "--mix-density"
+    with _named_by_flags(given):
+        made = (design.from_toml(Path(args.file), {**overrides, **values}) if args.file
+                else design.from_mapping({}, {**overrides, **values}, where="rfca design"))
+        result = design.run(made, Path(args.out))
     print(design.summary_text(result))
     print(f"wrote {Path(args.out) / 'design.json'} and design.png")
     return 0
@@ -510,9 +596,14 @@ def _effects(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         return args.func(args)
+    except BrokenPipeError:
+        # the reader of the output (head, less) stopped early: end as a shell tool does, and keep
+        # Python's flush at exit from raising again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + 13   # SIGPIPE
     except RfcaError as exc:
         print(f"rfca: error: {exc}", file=sys.stderr)
         return 2

@@ -535,7 +535,10 @@ class Diagnosis:
         self.cache = Path(specimen_cache).resolve() if specimen_cache else self.out / "specimens"
 
     def run(self, budget_runs: int | None = None, scheduler: str | None = None,
-            workers: int | None = None, say=None) -> dict:
+            workers: int | None = None, say=None, dashboard: bool = False,
+            layout: str = "analysis") -> dict:
+        """Run the stages (resuming what is on disk) and write the diagnosis. ``layout``: what
+        each finished run keeps (executor.RUN_LAYOUTS; by default what the diagnosis reads)."""
         say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         p = self.problem
         plan = p.planned_runs()
@@ -557,7 +560,7 @@ class Diagnosis:
             say(f"stage {k}/{len(STAGES)} {STAGES[k - 1]}: {text} ({done} of at most {total} "
                 f"runs done{eta})")
 
-        with RunPool(scheduler, workers) as pool:
+        with RunPool(scheduler, workers, dashboard=dashboard, layout=layout) as pool:
             def obs(point, rows=None, tests=None, seeds=None):
                 # the plan holds every run so far: 'rfca status DIR' follows the diagnosis
                 specs = p.specs(point, rows, tests, seeds)

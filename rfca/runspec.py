@@ -75,7 +75,7 @@ class RunSpec:
 
     def __post_init__(self) -> None:
         validate.choice("engine", self.engine, ENGINES)
-        validate.number("timeout_s", self.timeout_s, 1, 7 * 24 * 3600, unit="s")
+        validate.number("timeout_s", self.timeout_s, *validate.TIMEOUT_S, unit="s")
         validate.number("test_threads", self.test_threads, 1, os.cpu_count() or 1, integer=True)
 
     def to_dict(self) -> dict:

@@ -6,6 +6,8 @@ from typing import Iterable
 
 from .errors import InputError
 
+TIMEOUT_S = (1, 7 * 24 * 3600)   # an engine's timeout: a second to a week
+
 
 def number(field: str, value: object, lo: float | None = None, hi: float | None = None, *,
            lo_open: bool = False, hi_open: bool = False, unit: str = "", integer: bool = False,

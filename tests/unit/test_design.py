@@ -340,5 +340,5 @@ def test_cli_bad_input_is_an_error_message_not_a_traceback(tmp_path, capsys):
     assert cli.main(["design", "--out", str(tmp_path), "--E-MPa", "6000", "--c-MPa", "0.7",
                      "--phi-deg", "95", "--unit-weight-kN-m3", "23",
                      "--geometric-scale", "15"]) == 2
-    assert "prototype.phi_deg" in capsys.readouterr().err
+    assert "--phi-deg = 95" in capsys.readouterr().err   # the flag typed, not the field
     assert not (tmp_path / "design.json").exists()

@@ -1,0 +1,85 @@
+"""Every refusal of a command-line value names the flag the user typed and what it allows, before
+any engine starts; output piped into a reader that stops early (head, less) ends quietly."""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rfca import cli
+
+ROOT = Path(__file__).resolve().parents[2]
+CAMPAIGN = str(ROOT / "campaigns" / "diagnose_tiny.toml")
+LAB = str(ROOT / "campaigns" / "data" / "lab_uct_cui2025.csv")
+
+# the arguments each command needs besides the flag tried ({out}: a fresh directory)
+REQUIRED = {
+    "run": ["--test", "uct", "-H", "0.3", "--out", "{out}"],
+    "specimen": ["-H", "0.3", "--out", "{out}"],
+    "campaign": [CAMPAIGN, "--out", "{out}"],
+    "calibrate": ["--measured", LAB, "--campaign", CAMPAIGN, "--out", "{out}"],
+    "diagnose": ["--measured", LAB, "--campaign", CAMPAIGN, "--out", "{out}"],
+    "design": ["--out", "{out}", "--E-MPa", "500", "--c-MPa", "0.5", "--phi-deg", "35",
+               "--unit-weight-kN-m3", "25", "--geometric-scale", "50"],
+}
+# a value each numeric flag refuses (several words: nargs)
+BAD = {
+    ("run", "-H"): "1.5", ("run", "--sigma3"): "-1", ("run", "--seed"): "-1",
+    ("run", "--strain-rate"): "-2", ("run", "--density-scaling"): "0.5",
+    ("run", "--fast-rate-factor"): "0", ("run", "--fast-rate-until-broken"): "2",
+    ("run", "--post-peak-drop"): "1.5", ("run", "--vtk-every"): "-1", ("run", "--timeout"): "0",
+    ("run", "--threads"): "0",
+    ("specimen", "-H"): "0", ("specimen", "--seed"): "-1", ("specimen", "--timeout"): "-5",
+    ("specimen", "--threads"): "0",
+    ("campaign", "--workers"): "0", ("campaign", "--test-threads"): "0",
+    ("campaign", "--only-H"): "0.9",
+    ("calibrate", "--at"): "0.99", ("calibrate", "--seeds"): "0", ("calibrate", "--budget"): "0",
+    ("calibrate", "--tolerance"): "2", ("calibrate", "--grain-densities"): "-2 2.65",
+    ("calibrate", "--workers"): "-1",
+    ("diagnose", "--seeds"): "1", ("diagnose", "--budget-runs"): "0",
+    ("diagnose", "--grain-densities"): "2.2 -1", ("diagnose", "--workers"): "0",
+}
+DESIGN_BAD = {"--E-MPa": "-500", "--c-MPa": "-1", "--phi-deg": "95", "--unit-weight-kN-m3": "0",
+              "--ucs-MPa": "-3", "--poisson-ratio": "0.7", "--geometric-scale": "0",
+              "--unit-weight-scale": "-1", "--tolerance": "0", "--sigma3": "-1",
+              "--confidence": "1.5", "--rho-fine": "0", "--rho-coarse": "-2.65",
+              "--dem-porosity": "1.2", "--specimens": "0", "--diameter-mm": "0",
+              "--height-mm": "-100", "--mix-density": "0", "--allowance": "-0.1",
+              "--H-range": "0.6 0.2"}
+BAD |= {("design", flag): value for flag, value in DESIGN_BAD.items()}
+
+
+def numeric_flags() -> list[tuple[str, str]]:
+    """(command, flag) of every option of every command that takes numbers."""
+    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return sorted((name, action.option_strings[0])
+                  for name, parser in sub.choices.items() for action in parser._actions
+                  if action.option_strings and (action.type in (int, float)
+                                                or action.type is cli._fractions))
+
+
+def test_every_numeric_flag_has_a_refused_value_here():
+    assert sorted(BAD) == numeric_flags()
+
+
+@pytest.mark.parametrize("command, flag", sorted(BAD))
+def test_a_refused_value_names_its_flag_and_what_it_allows(command, flag, tmp_path, capsys):
+    out = str(tmp_path / "out")
+    argv = [command, *(a.format(out=out) for a in REQUIRED[command]), flag, *BAD[command, flag].split()]
+    if command == "design" and flag in argv[:-len(BAD[command, flag].split()) - 1]:
+        i = argv.index(flag)
+        del argv[i:i + 2]   # the required prototype value itself is the one tried
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{flag} = " in err or f"{flag} " in err.split("=")[0], err
+    assert "allowed:" in err, err
+    assert not (tmp_path / "out").exists() or command in ("calibrate", "diagnose")
+
+
+def test_output_piped_into_head_ends_quietly():
+    proc = subprocess.run(f"'{sys.executable}' -m rfca.cli effects --json | head -1", shell=True,
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.stdout.strip() and proc.stderr == "", proc.stderr
