@@ -251,7 +251,8 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
                  workers: int | None = None, progress: str = "bar",
                  specimen_cache: Path | None = None,
                  archive: Path | None = None,
-                 only_h: Sequence[float] | None = None) -> "results.pd.DataFrame":
+                 only_h: Sequence[float] | None = None,
+                 dashboard: bool = False) -> "results.pd.DataFrame":
     """Run every missing or failed run of ``campaign`` into ``out``; return the results table.
     Specimens are cached in ``specimen_cache`` (default ``out``/specimens): name one cache for
     several campaigns and each specimen is built once for all of them. ``archive``: the
@@ -272,7 +273,7 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
         archive_.sync(specs, out, archive)
     now = [s for s in specs if only_h is None or s.specimen.fine_fraction in only_h]
     if now:
-        with RunPool(scheduler, workers) as pool:
+        with RunPool(scheduler, workers, dashboard=dashboard) as pool:
             pool.run(now, out, Path(specimen_cache or out / "specimens").resolve(),
                      campaign.retries, progress, archive)
     table = results.write_tables(out, specs)
