@@ -15,6 +15,11 @@ snapshots, SI); this module turns them into ``vtk/`` of the run directory:
 
 Integer codes (VTK files carry numbers): contact_type 1 = I (coarse-coarse), 2 = II (fine-coarse),
 3 = III (fine-fine); break_mode 0 = not broken, 1 = tensile, 2 = shear; class 0 fine, 1 coarse.
+
+A crack dataset before the first break holds one placeholder: a zero-length segment at the centre
+of the specimen with break_mode 0, break_step -1, contact_type 0 and a NaN strain. ParaView opens
+a dataset without cells, but meshio (5.3) cannot read one, and a user's script reading the series
+should not fail on its first files; ``read_snapshot`` leaves the placeholder out.
 """
 from __future__ import annotations
 
@@ -150,6 +155,13 @@ def _crack_mesh(cracks: pd.DataFrame, xy: np.ndarray, radius: np.ndarray,
                 position: dict[int, int], cls: pd.Series) -> meshio.Mesh:
     """A segment per broken bond, centred at the pair's contact point now and perpendicular to
     the line of centres, 2 min(R1, R2) long: the crack follows the discs it separated."""
+    if not len(cracks):
+        centre = np.append((xy.min(axis=0) + xy.max(axis=0)) / 2, 0.0)
+        return meshio.Mesh(_f32([centre, centre]), [("line", np.array([[0, 1]], dtype=np.int32))],
+                           cell_data={"break_axial_strain": [_f32([np.nan])],
+                                      "break_step": [np.array([-1], dtype=np.int64)],
+                                      "break_mode": [np.zeros(1, dtype=np.int32)],
+                                      "contact_type": [np.zeros(1, dtype=np.int32)]})
     a = np.array([position[i] for i in cracks["id1"]], dtype=np.int64)
     b = np.array([position[i] for i in cracks["id2"]], dtype=np.int64)
     n = len(cracks)
@@ -194,7 +206,7 @@ def write_snapshots(out: Path, raw: EngineOutputs, cracks: pd.DataFrame) -> pd.D
         rows.append({"n_discs": len(meshes["discs"].points),
                      "n_contacts": int(len(c["bonded"][0])),
                      "n_bonds_intact": int(c["bonded"][0].sum()),
-                     "n_bonds_broken": int(len(meshes["cracks"].cells[0].data))})
+                     "n_bonds_broken": int((meshes["cracks"].cell_data["break_mode"][0] > 0).sum())})
     index = pd.concat([index, pd.DataFrame(rows, index=index.index)], axis=1)
     for name in DATASETS:
         _write_pvd(out / f"{name}.pvd", [(int(s), _file_name(name, s)) for s in index["step"]])
@@ -224,12 +236,11 @@ def read_pvd(path: Path) -> list[tuple[int, Path]]:
 
 
 def read_snapshot(path: Path) -> meshio.Mesh:
-    """A snapshot read back with meshio. A crack dataset before the first break has no cells,
-    which ParaView opens but meshio 5.3 cannot read (nschloe/meshio#1412): it is returned as an
-    empty mesh with the file's (empty) cell arrays."""
-    piece = ET.parse(path).getroot().find("UnstructuredGrid/Piece")
-    if piece is not None and piece.get("NumberOfCells") == "0":
-        names = [a.get("Name") for a in piece.iterfind("CellData/DataArray")]
+    """A snapshot read back with meshio; a crack dataset's placeholder (no break yet) is left
+    out, so that it is an empty mesh with the dataset's cell arrays."""
+    mesh = meshio.read(path)
+    data = mesh.cell_data
+    if "break_step" in data and (data["break_step"][0] < 0).all():
         return meshio.Mesh(np.zeros((0, 3)), [("line", np.zeros((0, 2), dtype=np.int64))],
-                           cell_data={n: [np.zeros(0)] for n in names})
-    return meshio.read(path)
+                           cell_data={n: [v[0][:0]] for n, v in data.items()})
+    return mesh

@@ -120,3 +120,39 @@ def test_paraview_opens_the_collections(runs, tmp_path):
         mesh = vtk.read_snapshot(d / f"{name}_{last:08d}.vtu")
         assert lines[name] == [str(len(index)), str(last), str(len(mesh.points)),
                                str(sum(len(c.data) for c in mesh.cells))]
+
+
+PVPYTHON_READ_ALL = """
+import sys
+from paraview.simple import OpenDataFile
+for path in sys.argv[1:]:
+    reader = OpenDataFile(path)
+    reader.UpdatePipeline()
+    info = reader.GetDataInformation()
+    print(path, info.GetNumberOfPoints(), info.GetNumberOfCells())
+"""
+
+
+@pytest.mark.skipif(shutil.which("pvpython") is None, reason="ParaView (pvpython) is not installed")
+@pytest.mark.parametrize("name", ["uct", "tension"])
+def test_every_file_of_a_run_s_vtk_directory_reads_with_meshio_and_paraview(runs, name, tmp_path):
+    import meshio
+    files = sorted((runs[name] / "vtk").glob("*.vtu"))
+    pvd = sorted((runs[name] / "vtk").glob("*.pvd"))
+    assert files and len(pvd) == len(vtk.DATASETS)
+    cells = {}
+    for path in files:
+        mesh = meshio.read(path)
+        cells[str(path)] = (len(mesh.points), sum(len(c.data) for c in mesh.cells))
+    assert any(path.name.startswith("cracks_") and cells[str(path)][1] == 1 and
+               vtk.read_snapshot(path).cells[0].data.size == 0 for path in files)   # a placeholder
+    script = tmp_path / "read_all.py"
+    script.write_text(PVPYTHON_READ_ALL)
+    out = subprocess.run(["pvpython", str(script), *map(str, files + pvd)], capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    opened = {line.split()[0]: tuple(map(int, line.split()[1:])) for line in out.stdout.splitlines()
+              if line.startswith(str(runs[name]))}
+    assert set(opened) == set(map(str, files + pvd))
+    assert {p: opened[p] for p in cells} == cells   # ParaView sees what meshio reads
+

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import meshio
 import numpy as np
 import pandas as pd
 import pytest
@@ -116,6 +117,17 @@ def test_an_empty_crack_dataset_reads_back_as_an_empty_mesh(converted):
     assert len(mesh.points) == 0
     assert set(mesh.cell_data) == {"break_axial_strain", "break_step", "break_mode",
                                    "contact_type"}
+
+
+def test_every_file_reads_with_meshio_itself_the_crack_placeholder_too(converted):
+    out, index, _, _ = converted
+    for path in sorted(out.glob("*.vtu")):
+        assert len(meshio.read(path).cells[0].data) > 0, path
+    first = meshio.read(out / f"cracks_{index['step'].iloc[0]:08d}.vtu")
+    # before the first break: one zero-length segment marked as no crack
+    assert np.ptp(first.points, axis=0).max() == 0
+    assert first.cell_data["break_mode"][0].tolist() == [0]
+    assert first.cell_data["break_step"][0].tolist() == [-1]
 
 
 def _hand_built() -> EngineOutputs:
