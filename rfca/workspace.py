@@ -179,6 +179,7 @@ def gzip_in_place(path: Path) -> Path:
     with os.fdopen(fd, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw,
                                                    mtime=0) as dst, open(path, "rb") as src:
         shutil.copyfileobj(src, dst)
+    os.chmod(tmp, path.stat().st_mode & 0o777)   # as readable as the file it replaces
     os.replace(tmp, target)
     path.unlink()
     return target

@@ -158,3 +158,81 @@ def differences(clean: Path, resumed: Path) -> list[str]:
     if not pd.read_parquet(clean / "curves.parquet").equals(pd.read_parquet(resumed / "curves.parquet")):
         out.append("curves.parquet")
     return out
+
+
+# what records how the work went rather than what it found: wall times, and specimens built by
+# one evaluation (a kill can move a build into the evaluation that resumes it)
+HOW_IT_WENT = ("wall_s", "evaluation_wall_s", "specimens_built")
+
+
+def findings(record):
+    """A diagnosis.json or calibration.json without HOW_IT_WENT, through dicts and lists."""
+    if isinstance(record, dict):
+        return {k: findings(v) for k, v in record.items() if k not in HOW_IT_WENT}
+    if isinstance(record, list):
+        return [findings(v) for v in record]
+    return record
+
+
+def differing_keys(clean: Path, resumed: Path) -> list[str]:
+    """The top-level keys whose findings differ between two result files (empty: equal)."""
+    a, b = (findings(json.loads(Path(p).read_text())) for p in (clean, resumed))
+    return sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+
+
+def killed_and_rerun(argv: list[str], out: Path, delays: list[float],
+                     timeout_s: float = 3600.0) -> tuple[list[float], subprocess.CompletedProcess]:
+    """Run ``argv`` (an rfca command writing into ``out``) in a process group of its own, kill
+    the whole group (kill -9) ``delay`` seconds after each launch and launch it again, then let
+    the last launch finish; returns the delays at which a kill landed (a launch that finished
+    first ends the kills) and the finished process."""
+    landed = []
+    for delay in delays:
+        proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+        try:
+            proc.wait(timeout=delay)
+            break
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            landed.append(delay)
+        for _ in range(200):   # the engines die with their worker (pdeathsig)
+            if not engine_dirs(out):
+                break
+            time.sleep(POLL_S)
+    final = subprocess.run(argv, capture_output=True, text=True, timeout=timeout_s,
+                           start_new_session=True)
+    return landed, final
+
+
+ROOT = Path(__file__).resolve().parents[1]
+DIAGNOSIS_EFFECT = "fine_bond_strength"
+
+
+def diagnosis_setting(root: Path) -> list[str]:
+    """A small twin diagnosis: uniaxial tests on tiny specimens at three H, two seeds, one effect
+    tried (the fine bond strength) and the default base parameters; its "measured" data are
+    rfca's own runs with a weaker fine bond (0.5) on seeds 100 and 101 plus 3% noise. Writes the
+    base campaign and the data into ``root``; returns `rfca diagnose` without --out."""
+    from dataclasses import replace
+
+    from rfca import campaign, diagnose, effects
+    from rfca.executor import RunPool
+    text = (ROOT / "campaigns" / "diagnose_tiny.toml").read_text()
+    tests = 'tests = ["uct", "tension", "triaxial"]'
+    assert tests in text, "campaigns/diagnose_tiny.toml lists other tests"
+    base_file = root / "base.toml"
+    base_file.write_text(text.replace(tests, 'tests = ["uct"]'))
+    base = campaign.load(base_file)
+    hidden = effects.effect(DIAGNOSIS_EFFECT).options(0.5, base.options)
+    measured = root / "measured.csv"
+    if not measured.exists():
+        with RunPool() as pool:
+            data = diagnose.twin_measurements(replace(base, options=hidden), (100, 101),
+                                              ("peak_MPa", "E_gauge_MPa"), 0.03, 0,
+                                              root / "truth", pool, root / "truth-specimens")
+        data.to_csv(measured, index=False)
+    return [str(BIN / "rfca"), "diagnose", "--measured", str(measured), "--campaign",
+            str(base_file), "--effects", DIAGNOSIS_EFFECT, "--seeds", "2"]
+

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import random
+import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -32,3 +34,26 @@ def test_a_campaign_killed_in_every_stage_resumes_to_the_numbers_of_a_clean_run(
     # the specimen was resumed from a checkpoint, and says it is exact
     summary = json.loads(next((killed / "specimens").glob("*/specimen.json")).read_text())
     assert summary["resumed_after_layer"] is not None and summary["reproducible"]
+
+
+@pytest.mark.timeout(3600)   # a clean diagnosis (30-some tiny runs) and a killed one
+def test_a_diagnosis_killed_at_random_moments_resumes_to_the_diagnosis_of_a_clean_run(tmp_path):
+    argv = soak.diagnosis_setting(tmp_path)
+    started = time.monotonic()
+    clean = subprocess.run([*argv, "--out", str(tmp_path / "clean")], capture_output=True,
+                           text=True)
+    assert clean.returncode == 0, clean.stderr[-3000:]
+    took = time.monotonic() - started
+    rng = random.Random()
+    delays = sorted(rng.uniform(0.1, 0.6) * took for _ in range(2))
+    killed = tmp_path / "killed"
+    landed, final = soak.killed_and_rerun([*argv, "--out", str(killed)], killed, delays)
+    print(f"diagnosis soak: {took:.0f} s clean, kills after {delays}, landed {landed}")
+    assert final.returncode == 0, final.stderr[-3000:]
+    assert landed, "every launch finished before its kill"
+    assert soak.differing_keys(tmp_path / "clean" / "diagnosis.json",
+                               killed / "diagnosis.json") == []
+    # the runs keep what the diagnosis reads: no VTK series, the curve gzipped
+    run = next(p for p in (killed / "runs").iterdir() if (p / "kept.json").is_file())
+    assert (run / "curve.csv.gz").is_file() and not (run / "vtk").exists()
+    assert "disk: " in final.stdout
