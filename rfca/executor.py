@@ -145,6 +145,22 @@ class PoolWorker(_NoHTTP, Worker):
     """The embedded cluster's worker (spawned by its nanny): TLS only, no HTTP server."""
 
 
+def external_security(address: str) -> Security:
+    """Dask's security configuration for a scheduler at ``address`` (distributed.comm.tls.*),
+    refused before connecting if a tls:// address has no certificates to present; a plain tcp://
+    scheduler works, with a warning: whoever reaches it can run code on its workers."""
+    security = Security()
+    if address.startswith("tls://") and not (security.tls_ca_file and security.tls_client_cert):
+        raise InputError("--scheduler", address, "a tls:// scheduler with Dask's TLS configuration "
+                         "set (distributed.comm.tls.ca-file, .client.cert, .client.key: "
+                         "docs/security-and-disk.md)")
+    if not address.startswith("tls://"):
+        print(f"rfca: warning: the scheduler at {address} is not authenticated: any process that "
+              "reaches it can run code on its workers; a tls:// scheduler is "
+              "(docs/security-and-disk.md)", file=sys.stderr, flush=True)
+    return security
+
+
 class RunPool:
     """Runs on Dask: an embedded cluster or an existing scheduler, started on first use (a resumed
     campaign with nothing left starts nothing) and closed on exit. Campaigns, calibration and
@@ -180,7 +196,7 @@ class RunPool:
     def client(self) -> Client:
         if self._client is None:
             if self.scheduler:
-                self._client = Client(self.scheduler)   # Security() from Dask's configuration
+                self._client = Client(self.scheduler, security=external_security(self.scheduler))
             else:
                 # for the pool's life: the nannies hand it to the worker processes they spawn
                 self._config = dask.config.set(self.dask_config)

@@ -64,3 +64,18 @@ def test_the_dashboard_is_served_on_the_loopback_only_when_asked_for():
         link = pool.client().dashboard_link
         assert link.startswith("http://127.0.0.1:")
         assert "dashboard" in pool.client().scheduler_info()["services"]
+
+
+def test_a_tls_scheduler_without_dask_s_tls_configuration_is_refused_before_connecting(capsys):
+    import dask
+
+    from rfca.errors import InputError
+    from rfca.executor import external_security
+    with pytest.raises(InputError, match="--scheduler.*distributed.comm.tls.ca-file"):
+        external_security("tls://127.0.0.1:8786")
+    with dask.config.set({"distributed.comm.tls.ca-file": "ca.pem",
+                          "distributed.comm.tls.client.cert": "client.pem",
+                          "distributed.comm.tls.client.key": "client-key.pem"}):
+        assert external_security("tls://127.0.0.1:8786").tls_ca_file == "ca.pem"
+    external_security("tcp://127.0.0.1:8786")
+    assert "not authenticated" in capsys.readouterr().err
