@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from .errors import InputError
+from .errors import EngineFailed, InputError, ParseError
 
 STATUS_FILE = "status.json"
 SPEC_FILE = "spec.json"
@@ -170,6 +170,25 @@ def end_attempt(staging: Path, final: Path, status: dict,
     remove_dead_staging(final)
 
 
+def end_failed_attempt(staging: Path, out: Path, exc: BaseException, record: dict,
+                       progress: Callable[[Path], float | tuple[float, float]]) -> BaseException:
+    """Record why the attempt at ``out`` stopped and put it in place (end_attempt);
+    returns the exception for the caller to raise, an engine or parse failure naming ``out``.
+    An unforeseen error is recorded as what it was; Ctrl-C or a kill as 'interrupted'."""
+    if isinstance(exc, (EngineFailed, ParseError)):
+        reason = exc.reason if isinstance(exc, EngineFailed) else str(exc)
+        tail = exc.log_tail if isinstance(exc, EngineFailed) else ""
+        failure, raised = {"reason": reason, "log_tail": tail}, EngineFailed(reason, str(out), tail)
+    elif isinstance(exc, (KeyboardInterrupt, SystemExit)):
+        failure, raised = {"reason": "interrupted"}, exc
+    else:
+        failure, raised = {"reason": f"{type(exc).__name__}: {exc}"}, exc
+    end_attempt(staging, out, {"status": "failed", **failure, **record}, progress)
+    if raised is not exc:
+        raised.__cause__ = exc
+    return raised
+
+
 def gzip_in_place(path: Path) -> Path:
     """Replace ``path`` with ``path``.gz (written aside and renamed, then the original removed,
     so that a kill leaves one whole copy or both); the same bytes for the same content."""
@@ -201,6 +220,9 @@ def keep_only(directory: Path, keep: set[str]) -> list[str]:
 
 
 def disk_bytes(path: Path) -> int:
-    """The bytes the files below ``path`` take on disk (allocated blocks, as du counts them)."""
-    return sum(p.lstat().st_blocks * 512 for p in Path(path).rglob("*") if not p.is_symlink()) \
-        if Path(path).exists() else 0
+    """The bytes the file ``path``, or the files below it, take on disk (allocated blocks, as du
+    counts them)."""
+    path = Path(path)
+    if not path.exists():
+        return 0
+    return sum(p.lstat().st_blocks * 512 for p in (path, *path.rglob("*")) if not p.is_symlink())
