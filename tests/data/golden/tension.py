@@ -172,6 +172,34 @@ def check_finite(*values):
         sys.exit(3)
 
 
+# A checkpoint is the whole simulation with the deck's own state (JSON in its O.tags) in one file;
+# a rerun in the same directory resumes from it. A deck goes on from the reloaded checkpoint after
+# every save, as a resumed one does, so both give the same bytes: O.save keeps neither the
+# collider's sorted bounds (nor the potential contacts they found) nor the last step's forces, so
+# a run that went on from its memory would order its contacts, and sum their forces, otherwise.
+CHECKPOINT, STATE_TAG = 'checkpoint.yade.gz', 'rfca_checkpoint'
+
+
+def save_checkpoint(state):
+    """Save the simulation with ``state`` inside it, atomically: a kill mid-save leaves the last
+    checkpoint whole, and the state never belongs to another save."""
+    O.tags[STATE_TAG] = json.dumps(state)
+    O.save('tmp-' + CHECKPOINT)
+    os.replace('tmp-' + CHECKPOINT, CHECKPOINT)
+
+
+def load_checkpoint():
+    """Load the checkpoint's simulation (bodies, contacts, labelled engines); returns its state."""
+    O.load(CHECKPOINT)
+    return json.loads(O.tags[STATE_TAG])
+
+
+def disc_ids():
+    return [b.id for b in O.bodies if isinstance(b.shape, Sphere)]
+
+
+
+
 # PFC's linear parallel bond (Potyondy and Cundall 2004; PFC 6 "linearpbond"), bond_model =
 # 'parallel', on YADE's cohesive contact. A bond of radius Rb = lambda min(R1, R2), area
 # A = 2 Rb t and inertia I = 2 Rb^3 t / 3 acts in parallel with the linear contact:
@@ -198,34 +226,36 @@ def parallel_bond(i, kn_contact, ks_contact, kn_bond, ks_bond, area, inertia, ra
     i.phys.kr, i.phys.ktw = kn_bond / area * inertia, 0.0
     i.phys.maxRollPl = -1.0   # the bond bends elastically until it breaks
     i.phys.moment_bending = Vector3(0, 0, 0)
-    refresh_parallel_bond(i, rec)
+    refresh_parallel_bond(i, i.phys, rec)
     return rec
 
 
-def set_bond_regime(i, rec, touching):
+def set_bond_regime(phys, rec, touching):
     """The springs for whether the discs overlap: F = kn_b (u - u0) + kn_c u with the contact,
-    kn_b (u - u0) without it (PFC's linear contact carries no tension)."""
+    kn_b (u - u0) without it (PFC's linear contact carries no tension); and the friction term of
+    the shear check, scaled by the whole shear stiffness over the bond's."""
     if rec[TOUCHING] and not touching:
-        i.phys.shearForce = i.phys.shearForce * (rec[KS_B] / i.phys.ks)   # the contact's share goes
-    i.phys.kn = rec[KN_B] + (rec[KN_C] if touching else 0.0)
-    i.phys.ks = rec[KS_B] + (rec[KS_C] if touching else 0.0)
-    i.phys.unp = rec[KN_B] * rec[UN0] / i.phys.kn
+        phys.shearForce = phys.shearForce * (rec[KS_B] / phys.ks)   # the contact's share goes
+    phys.kn = rec[KN_B] + (rec[KN_C] if touching else 0.0)
+    phys.ks = rec[KS_B] + (rec[KS_C] if touching else 0.0)
+    phys.unp = rec[KN_B] * rec[UN0] / phys.kn
+    phys.tangensOfFrictionAngle = phys.ks / rec[KS_B] * math.tan(P['friction_rad'])
     rec[TOUCHING] = touching
 
 
-def refresh_parallel_bond(i, rec):
+def refresh_parallel_bond(i, phys, rec):
     """Set the strengths YADE's law checks every step to PFC's criteria at the current moment and
     overlap: -F > A (sigma_c - beta |M| Rb / I) - F_c, and |F_s| > (ks / ks_b)(A c + F_b tan)."""
     un = i.geom.penetrationDepth
-    if (un > 0) != rec[TOUCHING]:
-        set_bond_regime(i, rec, un > 0)
-    contact = rec[KN_C] * un if un > 0 else 0.0
-    area, tan_bond = rec[AREA], math.tan(P['friction_rad'])
-    moment_stress = P['bond_moment_factor'] * i.phys.moment_bending.norm() * rec[RADIUS] / rec[INERTIA]
-    i.phys.normalAdhesion = area * (rec[TENSILE] - moment_stress) - contact
-    share = i.phys.ks / rec[KS_B]   # the whole shear force over the bond's
-    i.phys.tangensOfFrictionAngle = share * tan_bond
-    i.phys.shearAdhesion = share * (area * rec[COHESION] - contact * tan_bond)
+    touching = un > 0
+    if touching is not rec[TOUCHING]:
+        set_bond_regime(phys, rec, touching)
+    contact = rec[KN_C] * un if touching else 0.0
+    area = rec[AREA]
+    phys.normalAdhesion = (area * rec[TENSILE] - contact - P['bond_moment_factor'] * area
+                           * rec[RADIUS] / rec[INERTIA] * phys.moment_bending.norm())
+    phys.shearAdhesion = (area * rec[COHESION] * phys.ks / rec[KS_B]
+                          - contact * phys.tangensOfFrictionAngle)
 
 
 def strip_parallel_bond(i, rec):
@@ -245,14 +275,20 @@ def strip_parallel_bond(i, rec):
 def update_parallel_bonds():
     """Every pbond_update_interval steps: refresh each intact bond, strip the ones broken in shear
     and forget the ones gone (broken in tension)."""
-    for key in list(pbonds):
-        i = O.interactions[key[0], key[1]] if O.interactions.has(key[0], key[1]) else None
+    interactions = O.interactions
+    for key, rec in list(pbonds.items()):
+        try:
+            i = interactions[key[0], key[1]]
+        except IndexError:   # erased: broken in tension
+            i = None
         if i is None or not i.isReal:
             del pbonds[key]
-        elif i.phys.cohesionBroken:
+            continue
+        phys = i.phys
+        if phys.cohesionBroken:
             strip_parallel_bond(i, pbonds.pop(key))
         else:
-            refresh_parallel_bond(i, pbonds[key])
+            refresh_parallel_bond(i, phys, rec)
 
 
 def parallel_bond_state():
@@ -263,33 +299,6 @@ def parallel_bond_state():
 def restore_parallel_bonds(rows):
     pbonds.clear()
     pbonds.update({(row[0], row[1]): row[2:] for row in rows})
-
-
-# A checkpoint is the whole simulation with the deck's own state (JSON in its O.tags) in one file;
-# a rerun in the same directory resumes from it. A deck goes on from the reloaded checkpoint after
-# every save, as a resumed one does, so both give the same bytes: O.save keeps neither the
-# collider's sorted bounds (nor the potential contacts they found) nor the last step's forces, so
-# a run that went on from its memory would order its contacts, and sum their forces, otherwise.
-CHECKPOINT, STATE_TAG = 'checkpoint.yade.gz', 'rfca_checkpoint'
-
-
-def save_checkpoint(state):
-    """Save the simulation with ``state`` inside it, atomically: a kill mid-save leaves the last
-    checkpoint whole, and the state never belongs to another save."""
-    O.tags[STATE_TAG] = json.dumps(state)
-    O.save('tmp-' + CHECKPOINT)
-    os.replace('tmp-' + CHECKPOINT, CHECKPOINT)
-
-
-def load_checkpoint():
-    """Load the checkpoint's simulation (bodies, contacts, labelled engines); returns its state."""
-    O.load(CHECKPOINT)
-    return json.loads(O.tags[STATE_TAG])
-
-
-def disc_ids():
-    return [b.id for b in O.bodies if isinstance(b.shape, Sphere)]
-
 
 
 # Load the compacted specimen, bond it, load it quasi-statically and record what the paper reports.

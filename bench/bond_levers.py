@@ -1,0 +1,113 @@
+"""The levers of strength one at a time, side by side on the same specimens: the bond model
+(YADE's cohesive bond against PFC's parallel bond) and the bond gap (bonds also between near
+neighbours, 1.15, against touching pairs only, 1.0), each alone and together, as UCTs with Table
+3's parameters on every (H, seed) specimen. Reported per lever over the seeds (mean, sample sd):
+UCS, E at the platens and at the gauge, the bonded network's coordination number and bonds per
+disc, the share of bonds broken in tension, and the loading's wall seconds per 1,000 steps; with
+each lever's ratio to the baseline (cohesive, 1.15) and the Welch p of the difference (seeds as
+replicates). The runs of both models alternate on the two cores, so the cost column is a ratio on
+the same machine state.
+
+    .venv/bin/python bench/bond_levers.py [--profile quick] [-H 0.1 0.7] [--seeds 3]
+        [--levers cohesive:1.15,parallel:1.15,cohesive:1.0,parallel:1.0] [--workdir DIR] [--out F]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from rfca import runner, specimen
+from rfca.analysis import study
+from rfca.materials import ModelOptions
+from rfca.runspec import LoadingSpec, RunSpec
+from rfca.stages.specimen import prepare_specimen
+
+QUANTITIES = ("peak_MPa", "E_MPa", "E_gauge_MPa", "coordination_number", "bonds_per_disc",
+              "tensile_break_share", "loading_s_per_1000_steps")
+
+
+def measure(run_dir: Path) -> dict:
+    """The compared quantities of one finished UCT."""
+    result = json.loads((run_dir / "result.json").read_text())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    network = study.run_statistics(run_dir)[0].set_index("label").loc["bonded"]
+    breaks = pd.read_csv(run_dir / "cracks.csv")
+    n_discs = len(pd.read_csv(run_dir / "particles.csv"))
+    return {"peak_MPa": result["peak_MPa"], "E_MPa": result["E_MPa"],
+            "E_gauge_MPa": result["E_gauge_MPa"],
+            "coordination_number": float(network["coordination_number"]),
+            "bonds_per_disc": summary["n_bonds_initial"] / n_discs,
+            "tensile_break_share": float((breaks["mode"] == "tensile").mean()) if len(breaks) else 0.0,
+            "loading_s_per_1000_steps": 1000 * summary["loading_wall_s"] / summary["loading_steps"]}
+
+
+def lever(text: str) -> tuple[str, float]:
+    model, gap = text.split(":")
+    return model, float(gap)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--profile", default="quick")
+    parser.add_argument("-H", type=float, nargs="+", default=[0.1, 0.7])
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--levers", default="cohesive:1.15,parallel:1.15,cohesive:1.0,parallel:1.0",
+                        help="bond_model:bond_gap_factor, comma-separated; the first is the baseline")
+    parser.add_argument("--workdir", default=None, help="keep the runs here (a rerun reuses them)")
+    parser.add_argument("--out", default=None, help="JSON record (default: print only)")
+    args = parser.parse_args()
+    levers = [lever(t) for t in args.levers.split(",")]
+    seeds = range(1, args.seeds + 1)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.workdir or tmp)
+        specs = {(h, s): specimen.profile(args.profile).specimen(h, seed=s) for h in args.H for s in seeds}
+        for (h, s), spec in specs.items():
+            prepare_specimen(spec, root / f"specimen-H{h}-{s}")
+        runs = {(m, g, h, s): RunSpec(specimen=specs[(h, s)], options=ModelOptions(
+                    bond_model=m, bond_gap_factor=g), loading=LoadingSpec(test="uct", vtk_every=0))
+                for h in args.H for s in seeds for m, g in levers}
+
+        def one(key):
+            m, g, h, s = key
+            out = root / f"uct-{m}-{g}-H{h}-{s}"
+            if not (out / "result.json").exists():
+                runner.run(runs[key], out, specimen_dir=root / f"specimen-H{h}-{s}")
+            print(f"done {m} gap {g} H {h} seed {s}", flush=True)
+            return key, measure(out)
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            rows = dict(pool.map(one, runs))
+    record = {"profile": args.profile, "H": args.H, "seeds": args.seeds,
+              "levers": [f"{m}:{g}" for m, g in levers],
+              "per_run": {f"{m}:{g}:H{h}:seed{s}": row for (m, g, h, s), row in rows.items()},
+              "summary": {}}
+    base = levers[0]
+    for h in args.H:
+        for m, g in levers:
+            entry = {}
+            for q in QUANTITIES:
+                v = np.array([rows[(m, g, h, s)][q] for s in seeds])
+                b = np.array([rows[(*base, h, s)][q] for s in seeds])
+                entry[q] = {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else None,
+                            "over_baseline": float(v.mean() / b.mean()) if b.mean() else None,
+                            "welch_p": float(stats.ttest_ind(v, b, equal_var=False).pvalue)
+                            if len(v) > 1 and (m, g) != base else None}
+            record["summary"][f"{m}:{g}:H{h}"] = entry
+            print(f"H {h} {m:9s} gap {g:4}: " + "  ".join(
+                f"{q} {entry[q]['mean']:.4g}+-{entry[q]['sd'] or 0:.2g} (x{entry[q]['over_baseline'] or 0:.2f}"
+                + (f", p {entry[q]['welch_p']:.3f})" if entry[q]['welch_p'] is not None else ")")
+                for q in QUANTITIES), flush=True)
+    if args.out:
+        Path(args.out).write_text(json.dumps(record, indent=1) + "\n")
+        print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
