@@ -15,6 +15,7 @@ from pathlib import Path
 from rfca import effects, runner, specimen
 from rfca.engines import get_engine
 from rfca.runspec import LoadingSpec, RunSpec
+from rfca.stages.specimen import cached_specimen
 
 VALUES = {"platen_friction": 25.0, "rolling_resistance": 0.3, "fine_stiffness": 2.0,
           "binder_dilution": 1.0, "bond_strength_scatter": 3.0, "fine_bond_strength": 2.0,
@@ -35,7 +36,7 @@ def main() -> None:
         cases[name] = RunSpec(specimen=spec, loading=LoadingSpec(test="uct"),
                               options=effects.effect(name).options(value))
     engine = get_engine("yade")
-    runner.cached_specimen(cases["base"], engine, engine.profile(), out / "specimens")
+    cached_specimen(cases["base"], engine, engine.profile(), out / "specimens")
     with ThreadPoolExecutor(args.workers) as pool:
         results = dict(zip(cases, pool.map(
             lambda item: runner.run(item[1], out / item[0], specimen_cache=out / "specimens"),

@@ -21,6 +21,7 @@ from scipy import stats
 from rfca import runner, specimen
 from rfca.analysis import study
 from rfca.runspec import LoadingSpec, RunSpec
+from rfca.stages.specimen import prepare_specimen
 
 PACKERS = ("yade", "liggghts")
 QUANTITIES = ("porosity", "coordination_number", "share_type_I", "share_type_II",
@@ -50,7 +51,7 @@ def main() -> None:
         specs = {(packer, seed): specimen.profile(args.profile).specimen(args.H, seed=seed, packer=packer)
                  for seed in range(1, args.seeds + 1) for packer in PACKERS}
         for (packer, seed), spec in specs.items():   # one build at a time: clean times
-            runner.prepare_specimen(spec, root / f"specimen-{packer}-{seed}")
+            prepare_specimen(spec, root / f"specimen-{packer}-{seed}")
             print(f"packed seed {seed} with {packer}", flush=True)
         with ThreadPoolExecutor(max_workers=2) as pool:
             list(pool.map(lambda key: runner.run(

@@ -1,8 +1,8 @@
 """Benchmark: the CPU that rfca's embedded Dask pool burns while its workers wait on engines,
 with Dask's default housekeeping against rfca's (executor.QUIET_DASK), alternated in one
 invocation. Each worker runs a stand-in engine (`sleep`, then the completion marker) through
-runner.execute as a run does, so every CPU second counted (this process and its worker
-processes, the stand-ins left out) is one taken from the engines on the same cores.
+rfca.stages.launch.execute as a run does, so every CPU second counted (this process and its
+worker processes, the stand-ins left out) is one taken from the engines on the same cores.
 
     .venv/bin/python bench/pool_overhead.py [--workers 2] [--seconds 30] [--rounds 2] [--json F]
 """
@@ -16,14 +16,16 @@ from pathlib import Path
 
 import psutil
 
-from rfca import executor, runner
+from rfca import executor
+from rfca.engines.base import COMPLETION_MARKER
+from rfca.stages import launch
 
 STAND_IN = {"sh", "sleep", "setpriv"}
 
 
 def wait_on_engine(seconds: float, workdir: str) -> float:
     Path(workdir).mkdir(parents=True, exist_ok=True)
-    return runner.execute(["sh", "-c", f"sleep {seconds:g}; echo {runner.COMPLETION_MARKER}"],
+    return launch.execute(["sh", "-c", f"sleep {seconds:g}; echo {COMPLETION_MARKER}"],
                           Path(workdir), seconds + 60)
 
 

@@ -17,6 +17,7 @@ from .analysis import study
 from .engines import get_engine
 from .errors import InputError, RfcaError
 from .runspec import TESTS, LoadingSpec, RunSpec
+from .stages.specimen import prepare_specimen
 
 
 def _progress():
@@ -208,8 +209,8 @@ def _specimen(args: argparse.Namespace) -> int:
         threads = (args.threads if args.threads is not None else
                    get_engine(spec.packer).default_threads(sum(specimen.particle_counts(spec))))
         validate.number("threads", threads, 1, os.cpu_count() or 1, integer=True)
-    summary = runner.prepare_specimen(spec, Path(args.out), timeout_s=args.timeout,
-                                      progress=_progress(), threads=threads)
+    summary = prepare_specimen(spec, Path(args.out), timeout_s=args.timeout,
+                               progress=_progress(), threads=threads)
     print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
     from . import report
     print(f"drew {report.specimen_figure(Path(args.out), args.H)}")
@@ -608,7 +609,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rfca: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        # The runs' own handlers have already put each attempt in place (runner.end_failed_attempt)
+        # The runs' own handlers have already put each attempt in place
+        # (workspace.end_failed_attempt)
         print("rfca: interrupted: finished runs are kept and interrupted ones keep their last "
               "checkpoint; rerun the same command to resume", file=sys.stderr)
         return 130

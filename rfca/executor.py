@@ -20,6 +20,7 @@ from .campaign import Campaign
 from .engines import get_engine
 from .errors import InputError, RfcaError
 from .runspec import RunSpec
+from .stages.specimen import cached_specimen, packer_and_key
 from .workspace import (SPEC_FILE, STATUS_FILE, gzip_in_place, keep_only, write_json_atomic,
                         write_text_atomic)
 
@@ -42,7 +43,7 @@ def specimen_task(spec_dict: dict, specimen_cache: str) -> str:
     """Build (or find) one run's specimen in the shared cache, before the runs that need it."""
     spec = RunSpec.from_dict(spec_dict)
     engine = get_engine(spec.engine)
-    return str(runner.cached_specimen(spec, engine, engine.profile(), Path(specimen_cache))[0])
+    return str(cached_specimen(spec, engine, engine.profile(), Path(specimen_cache))[0])
 
 
 def run_task(spec_dict: dict, run_dir: str, specimen_cache: str, _specimen: str = "",
@@ -238,7 +239,7 @@ class RunPool:
             specimens, futures = {}, {}
             for s in todo:
                 engine = get_engine(s.engine)
-                key = runner.run_specimen(s, engine, engine.profile())[2]
+                key = packer_and_key(s, engine, engine.profile())[2]
                 if key not in specimens:   # one task per distinct specimen, built first
                     specimens[key] = client.submit(specimen_task, s.to_dict(), cache,
                                                    key=f"rfca-specimen-{key}", priority=10**6,

@@ -21,6 +21,7 @@ from rfca.engines import get_engine
 from rfca.engines.yade import binder_dilution_factor
 from rfca.materials import Material, ModelOptions
 from rfca.runspec import LoadingSpec, RunSpec
+from rfca.stages.specimen import cached_specimen
 from tests.conftest import requires_yade
 
 pytestmark = [pytest.mark.engine, requires_yade]
@@ -61,8 +62,8 @@ def effect_runs(tmp_path_factory) -> dict[str, Path]:
     cache = root / "specimens"
     engine = get_engine("yade")
     with ThreadPoolExecutor(max_workers=2) as pool:   # the three packings first, two at a time
-        list(pool.map(lambda h: runner.cached_specimen(_run(h, SHORT), engine, engine.profile(),
-                                                       cache), (0.7, 0.1, 0.3)))
+        list(pool.map(lambda h: cached_specimen(_run(h, SHORT), engine, engine.profile(),
+                                                cache), (0.7, 0.1, 0.3)))
         futures = [pool.submit(runner.run, spec, root / name, specimen_cache=cache)
                    for name, spec in RUNS.items()]
         for future in futures:

@@ -12,6 +12,7 @@ import pytest
 
 from rfca import outputs, runner, specimen
 from rfca.runspec import LoadingSpec, RunSpec
+from rfca.stages.specimen import prepare_specimen
 from rfca.workspace import read_status
 from tests.conftest import requires_yade
 
@@ -71,10 +72,10 @@ def test_an_interrupted_liggghts_build_resumes_after_its_last_layer_to_the_same_
             raise Interrupted
 
     with pytest.raises(Interrupted):
-        runner.prepare_specimen(SPEC, out, progress=stop_after_second_layer)
+        prepare_specimen(SPEC, out, progress=stop_after_second_layer)
     assert read_status(out)["reason"].startswith("Interrupted")
     records = []
-    summary = runner.prepare_specimen(SPEC, out, progress=records.append)
+    summary = prepare_specimen(SPEC, out, progress=records.append)
     assert records[0] == {"stage": "resumed", "layer": 2, "layers": SPEC.n_layers}
     assert [r["layer"] for r in records if r["stage"] == "compaction"] == [3, 4]
     assert summary["resumed_after_layer"] == 2
@@ -85,7 +86,7 @@ def test_an_interrupted_liggghts_build_resumes_after_its_last_layer_to_the_same_
 
 
 def test_a_packing_on_two_mpi_ranks_is_built_and_marked_not_reproducible(tmp_path):
-    summary = runner.prepare_specimen(SPEC, tmp_path / "two", threads=2)
+    summary = prepare_specimen(SPEC, tmp_path / "two", threads=2)
     assert summary["engine_threads"] == 2 and not summary["reproducible"]
     assert "2 MPI ranks" in summary["not_reproducible_because"]
     assert abs(summary["porosity"] - SPEC.porosity) < 0.03

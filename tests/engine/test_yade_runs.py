@@ -15,6 +15,8 @@ import pytest
 from rfca import outputs, report, runner, specimen
 from rfca.engines import yade
 from rfca.runspec import RunSpec
+from rfca.stages import launch
+from rfca.stages.specimen import prepare_specimen
 from rfca.workspace import read_status
 from tests.conftest import requires_yade
 from tests.engine.conftest import RUNS, SPEC
@@ -117,15 +119,15 @@ def interrupt(record):
 
 def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, tmp_path,
                                                                          monkeypatch):
-    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    monkeypatch.setattr(launch, "PROGRESS_POLL_S", 0.05)
     out = tmp_path / "specimen"
 
     with pytest.raises(Interrupted):
-        runner.prepare_specimen(SPEC, out, progress=interrupt)
+        prepare_specimen(SPEC, out, progress=interrupt)
     assert read_status(out)["reason"].startswith("Interrupted")
     assert (out / "checkpoint.yade.gz").exists()
     records = []
-    summary = runner.prepare_specimen(SPEC, out, progress=records.append)
+    summary = prepare_specimen(SPEC, out, progress=records.append)
     assert records[0]["stage"] == "resumed" and records[0]["layer"] >= 1
     assert [r["layer"] for r in records if r["stage"] == "compaction"] == list(
         range(records[0]["layer"] + 1, SPEC.n_layers + 1))
@@ -144,7 +146,7 @@ def test_an_interrupted_specimen_build_resumes_after_its_last_saved_layer(runs, 
 
 
 def test_an_interrupted_seating_resumes_from_its_last_checkpoint(runs, tmp_path, monkeypatch):
-    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    monkeypatch.setattr(launch, "PROGRESS_POLL_S", 0.05)
     out = tmp_path / "specimen"
 
     def stop_while_seating(record):
@@ -152,9 +154,9 @@ def test_an_interrupted_seating_resumes_from_its_last_checkpoint(runs, tmp_path,
             raise Interrupted
 
     with pytest.raises(Interrupted):
-        runner.prepare_specimen(SPEC, out, progress=stop_while_seating)
+        prepare_specimen(SPEC, out, progress=stop_while_seating)
     records = []
-    summary = runner.prepare_specimen(SPEC, out, progress=records.append)
+    summary = prepare_specimen(SPEC, out, progress=records.append)
     chunk = yade.CONTROLS["seating_checkpoint_steps"]
     assert records[0] == {**records[0], "stage": "resumed", "layer": SPEC.n_layers,
                           "seating_steps": chunk}   # no layer compacted twice
@@ -166,7 +168,7 @@ def test_an_interrupted_seating_resumes_from_its_last_checkpoint(runs, tmp_path,
 
 
 def test_an_interrupted_run_resumes_its_specimen_and_finishes(runs, tmp_path, monkeypatch):
-    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    monkeypatch.setattr(launch, "PROGRESS_POLL_S", 0.05)
     out = tmp_path / "uct"
 
     with pytest.raises(Interrupted):
@@ -185,11 +187,11 @@ def test_an_interrupted_run_resumes_its_specimen_and_finishes(runs, tmp_path, mo
 
 def test_a_specimen_resumed_from_a_build_on_two_threads_is_marked_not_reproducible(tmp_path,
                                                                                   monkeypatch):
-    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    monkeypatch.setattr(launch, "PROGRESS_POLL_S", 0.05)
     out = tmp_path / "specimen"
     with pytest.raises(Interrupted):
-        runner.prepare_specimen(SPEC, out, progress=interrupt, threads=2)
-    summary = runner.prepare_specimen(SPEC, out, threads=1)   # finished on one thread
+        prepare_specimen(SPEC, out, progress=interrupt, threads=2)
+    summary = prepare_specimen(SPEC, out, threads=1)   # finished on one thread
     assert summary["resumed_after_layer"] is not None
     assert summary["engine_threads"] == 2 and summary["reproducible"] is False
     assert "2 engine threads" in summary["not_reproducible_because"]
@@ -204,7 +206,7 @@ def test_a_test_on_two_engine_threads_is_the_same_run_and_says_it_is_not_reprodu
     spec = replace(RUNS["uct"], test_threads=2)
     assert spec.run_hash() == RUNS["uct"].run_hash()   # threads are not part of the identity
     built = tmp_path / "specimen"
-    runner.prepare_specimen(SPEC, built)
+    prepare_specimen(SPEC, built)
     result = runner.run(spec, tmp_path / "uct", specimen_dir=built)
     assert result["test_threads"] == 2 and result["reproducible"] is False
     assert result["not_reproducible_because"].startswith("test run on 2 engine threads")
@@ -216,7 +218,7 @@ def test_a_test_on_two_engine_threads_is_the_same_run_and_says_it_is_not_reprodu
 
 def test_a_run_on_a_specimen_built_beforehand_equals_one_that_built_its_own(runs, tmp_path):
     built = tmp_path / "specimen"
-    runner.prepare_specimen(SPEC, built)
+    prepare_specimen(SPEC, built)
     out = tmp_path / "uct"
     runner.run(RUNS["uct"], out, specimen_dir=built)
     assert (out / "curve.csv").read_bytes() == (runs["uct"] / "curve.csv").read_bytes()
@@ -295,7 +297,7 @@ def test_a_run_is_drawn_with_its_curve_and_its_cracks(runs):
 
 def test_an_interrupted_test_resumes_from_its_last_checkpoint_to_the_same_bytes(runs, tmp_path,
                                                                                 monkeypatch):
-    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    monkeypatch.setattr(launch, "PROGRESS_POLL_S", 0.05)
     out = tmp_path / "uct"
     every = yade.CONTROLS["checkpoint_records"] * yade.CONTROLS["record_interval"]
 

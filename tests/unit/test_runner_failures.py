@@ -10,6 +10,8 @@ from rfca.engines.base import EngineProfile
 from rfca.engines.yade import Yade
 from rfca.errors import EngineFailed, EngineNotFound, InputError
 from rfca.runspec import LoadingSpec, RunSpec
+from rfca.stages import launch
+from rfca.stages import specimen as specimen_stage
 from rfca.workspace import publish, read_status, staging_dir, write_json_atomic
 
 FAKE = Path(__file__).resolve().parents[1] / "data" / "fake_engine.py"
@@ -112,17 +114,17 @@ def test_running_and_dead_attempts_are_told_apart(tmp_path):
 
 
 def test_progress_records_reach_the_caller_while_the_engine_runs(tmp_path, monkeypatch):
-    monkeypatch.setattr(runner, "PROGRESS_POLL_S", 0.05)
+    monkeypatch.setattr(launch, "PROGRESS_POLL_S", 0.05)
     records = []
     with pytest.raises(EngineFailed, match="completion marker"):
-        runner.execute([sys.executable, str(FAKE), "progress"], tmp_path, 30.0,
+        launch.execute([sys.executable, str(FAKE), "progress"], tmp_path, 30.0,
                        progress=records.append)
     assert records == [{"layer": 1, "layers": 2}, {"layer": 2, "layers": 2}]
 
 
 def test_timeout_is_enforced_while_progress_is_followed(tmp_path):
     with pytest.raises(EngineFailed, match="timeout after 1 s"):
-        runner.execute([sys.executable, str(FAKE), "hang"], tmp_path, 1.0, progress=print)
+        launch.execute([sys.executable, str(FAKE), "hang"], tmp_path, 1.0, progress=print)
 
 
 def test_a_specimen_from_other_inputs_is_refused_before_any_engine_starts(tmp_path):
@@ -130,7 +132,7 @@ def test_a_specimen_from_other_inputs_is_refused_before_any_engine_starts(tmp_pa
     other = specimen.profile("tiny").specimen(0.5)
     loose = specimen.loose_layers(other)
     engine = FakeYade("crash")   # it would fail the run differently if it were started
-    runner.write_inputs(built, engine.specimen_inputs(other, tiny_run().material,
+    launch.write_inputs(built, engine.specimen_inputs(other, tiny_run().material,
                                                       tiny_run().options, loose))
     with pytest.raises(InputError, match="finished specimen"):
         runner.run(tiny_run(), tmp_path / "unfinished", engine=engine, specimen_dir=built)
@@ -150,8 +152,8 @@ def test_a_built_specimen_and_a_specimen_cache_together_are_refused(tmp_path):
 @pytest.mark.parametrize("threads", [0, 1.5, 10_000])
 def test_engine_threads_out_of_range_are_refused_before_any_engine_starts(tmp_path, threads):
     with pytest.raises(InputError, match="threads"):
-        runner.prepare_specimen(specimen.profile("tiny").specimen(0.3), tmp_path / "s",
-                                threads=threads)
+        specimen_stage.prepare_specimen(specimen.profile("tiny").specimen(0.3), tmp_path / "s",
+                                        threads=threads)
     assert not (tmp_path / "s").exists()
 
 
@@ -161,16 +163,16 @@ def test_the_newest_checkpoint_of_the_stopped_attempts_is_resumed(tmp_path):
     attempts = []
     for name, layer in [("a-older", 3), ("b-newer", 5), ("c-other-deck", 7)]:
         d = tmp_path / name
-        runner.write_inputs(d, inputs if layer != 7 else {**inputs, "specimen.py": "changed"})
+        launch.write_inputs(d, inputs if layer != 7 else {**inputs, "specimen.py": "changed"})
         for n in names:
             (d / n).write_text(f"layer {layer}")
             os.utime(d / n, (1000 + 10 * layer, 1000 + 10 * layer))
         attempts.append(d)
     work = tmp_path / "new"
     work.mkdir()
-    assert runner.resume_checkpoint(work, inputs, names, attempts) == attempts[1]
+    assert launch.resume_checkpoint(work, inputs, names, attempts) == attempts[1]
     assert (work / "checkpoint.json").read_text() == "layer 5"   # not 3, not another deck's 7
-    assert runner.resume_checkpoint(work, {"specimen.py": "x"}, names, attempts) is None
+    assert launch.resume_checkpoint(work, {"specimen.py": "x"}, names, attempts) is None
 
 
 def test_a_directory_rfca_did_not_write_is_refused_and_left_alone(tmp_path):
@@ -180,7 +182,7 @@ def test_a_directory_rfca_did_not_write_is_refused_and_left_alone(tmp_path):
     with pytest.raises(InputError, match="out = .*mydata.*without an rfca status.json"):
         runner.run(tiny_run(), mine, engine=FakeYade("crash"))
     with pytest.raises(InputError, match="without an rfca status.json"):
-        runner.prepare_specimen(tiny_run().specimen, mine, engine=FakeYade("crash"))
+        specimen_stage.prepare_specimen(tiny_run().specimen, mine, engine=FakeYade("crash"))
     assert [p.name for p in tmp_path.iterdir()] == ["mydata"]   # no attempt was started
     assert (mine / "notes.txt").read_text() == "a user's file"
 
@@ -189,7 +191,7 @@ def _stopped_specimen_attempt(out: Path, engine, spec) -> Path:
     """A killed earlier attempt at ``out`` with the deck inputs of ``spec`` and a layer checkpoint."""
     old = staging_dir(out)
     run_spec = tiny_run()
-    runner.write_inputs(old, engine.specimen_inputs(spec, run_spec.material, run_spec.options,
+    launch.write_inputs(old, engine.specimen_inputs(spec, run_spec.material, run_spec.options,
                                                     specimen.loose_layers(spec)))
     for name in engine.checkpoint_files():
         (old / name).write_text("layer 3 of the old attempt")
@@ -204,9 +206,9 @@ def test_an_attempt_interrupted_before_its_checkpoint_copy_keeps_the_old_checkpo
 
     def interrupted(*args):
         raise KeyboardInterrupt
-    monkeypatch.setattr(runner, "resume_checkpoint", interrupted)
+    monkeypatch.setattr(specimen_stage, "resume_checkpoint", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        runner.prepare_specimen(spec, out, engine=engine)
+        specimen_stage.prepare_specimen(spec, out, engine=engine)
     assert [p for p in tmp_path.iterdir()] == [old]   # the new attempt was discarded
     assert (old / "checkpoint.yade.gz").read_text() == "layer 3 of the old attempt"
 
@@ -215,27 +217,27 @@ def test_an_attempt_that_saved_a_newer_checkpoint_replaces_the_older_one(tmp_pat
     engine, spec, out = FakeYade("checkpoint"), tiny_run().specimen, tmp_path / "specimen"
     old = _stopped_specimen_attempt(out, engine, spec)
     with pytest.raises(EngineFailed, match="exited with code 1"):
-        runner.prepare_specimen(spec, out, engine=engine)
+        specimen_stage.prepare_specimen(spec, out, engine=engine)
     assert not old.exists() and read_status(out)["status"] == "failed"
     assert (out / "checkpoint.yade.gz").read_text() == "layer 1 of the new attempt"
 
 
 def test_a_finished_specimen_is_returned_and_one_of_other_inputs_refused(tmp_path):
     engine, spec, out = FakeYade("crash"), tiny_run().specimen, tmp_path / "specimen"
-    runner.write_inputs(out, engine.specimen_inputs(spec, tiny_run().material, tiny_run().options,
+    launch.write_inputs(out, engine.specimen_inputs(spec, tiny_run().material, tiny_run().options,
                                                     specimen.loose_layers(spec)))
     write_json_atomic(out / "specimen.json", {"porosity": 0.17})
     write_json_atomic(out / "status.json", {"status": "done"})
     # the fake engine would crash if it were started
-    assert runner.prepare_specimen(spec, out, engine=engine) == {"porosity": 0.17}
+    assert specimen_stage.prepare_specimen(spec, out, engine=engine) == {"porosity": 0.17}
     with pytest.raises(InputError, match="built from other inputs"):
-        runner.prepare_specimen(specimen.profile("tiny").specimen(0.5), out, engine=engine)
+        specimen_stage.prepare_specimen(specimen.profile("tiny").specimen(0.5), out, engine=engine)
 
 
 def test_an_unforeseen_error_is_recorded_as_what_it_was(tmp_path, monkeypatch):
     def broken(*args):
         raise KeyError("sigma1_Pa")
-    monkeypatch.setattr(runner, "build_specimen", broken)
+    monkeypatch.setattr(specimen_stage, "build_specimen", broken)
     with pytest.raises(KeyError):
         runner.run(tiny_run(), tmp_path / "run", engine=FakeYade("crash"))
     assert read_status(tmp_path / "run")["reason"] == "KeyError: 'sigma1_Pa'"
@@ -284,7 +286,7 @@ def test_a_specimen_finished_by_a_failed_run_is_reused_and_kept(tmp_path):
     out, engine = tmp_path / "run", FakeYade("crash")
     first = staging_dir(out)   # a killed attempt whose specimen was finished before its test
     spec = tiny_run().specimen
-    runner.write_inputs(first / "specimen", engine.specimen_inputs(
+    launch.write_inputs(first / "specimen", engine.specimen_inputs(
         spec, tiny_run().material, tiny_run().options, specimen.loose_layers(spec)))
     write_json_atomic(first / "specimen" / "specimen.json", {"porosity": 0.17, "engine_process_s": 9.0})
     with pytest.raises(EngineFailed, match="exited with code 1"):
