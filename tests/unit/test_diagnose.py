@@ -49,10 +49,14 @@ def stand_in(spec) -> dict[str, float]:
     rng = np.random.default_rng([UNIVERSE[0], seed, round(1000 * h), len(t),
                                  round(10 * spec.loading.sigma3_MPa)])
     shared = SEED_SCATTER * rng.standard_normal(2)
-    # seeded by the run's identity without the deck digests: editing deck code leaves it alone
+    # seeded by the run's identity without the deck digests (editing deck code leaves it alone)
+    # and without the bond model's keys: the stand-in models one bond, and its scatter stays that
+    # of the specimens its power was measured on
     point = spec.state_point()
     point.pop("deck_digest")
     point.pop("packer_digest", None)
+    for key in ("bond_model", "bond_moment_factor", "bond_radius_multiplier"):
+        point["options"].pop(key)
     chaos = CHAOS * np.random.default_rng(int(state_hash(point), 16) % 2**32).standard_normal(2)
     return {"peak_MPa": (1.0 if t == "uct" else 0.12 if t == "tension" else 2.4)
             * math.exp(log_peak + shared[0] + chaos[0]),
