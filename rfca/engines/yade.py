@@ -53,7 +53,7 @@ CONTROLS = {
     "gauge_fraction": 0.5,         # the strain gauge: discs in the central half of width and height
     "progress_records": 40,        # curve records between progress lines while loading
     "checkpoint_records": 800,     # curve records between test checkpoints (20,000 steps)
-    "pbond_update_interval": 25,   # steps between parallel-bond updates (docs/parallel-bond.md)
+    "pbond_update_interval": 100,  # steps between parallel-bond updates (docs/parallel-bond.md)
 }
 
 

@@ -46,7 +46,7 @@ P = {
     'max_axial_strain': 0.05,
     'min_strain_for_stop': 0.0005,
     'packing_csv': 'specimen/packing.csv',
-    'pbond_update_interval': 25,
+    'pbond_update_interval': 100,
     'platen_friction_rad': 0.0,
     'porosity_change': 0.0,
     'post_peak_drop': 0.3,
