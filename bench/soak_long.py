@@ -2,10 +2,10 @@
 whole process group) at random moments and rerun, round after round, each round in a fresh
 directory, its final diagnosis.json or calibration.json compared with an uninterrupted run's
 (wall times and the specimens each evaluation built left out: they record how the work went).
-For a diagnosis it also runs the uninterrupted one with every file kept (--keep-runs all) and
-prints the disk both took, with whether their diagnosis.json are equal.
+With --disk it also runs the uninterrupted one with every file kept (--keep-runs all) and prints
+the disk both took, with whether their result files are equal.
 
-    .venv/bin/python bench/soak_long.py diagnose [--rounds 10] [--kills 1] [--seed S]
+    .venv/bin/python bench/soak_long.py diagnose [--rounds 10] [--kills 1] [--disk] [--seed S]
     .venv/bin/python bench/soak_long.py calibrate [--rounds 3] [--kills 2]
 
 The diagnosis is tests/soak.py's `diagnosis_setting` (tiny uniaxial tests at three H, two seeds,
@@ -64,6 +64,8 @@ def main() -> None:
     parser.add_argument("--kills", type=int, default=1, help="kills per round")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--root", default=None, help="working directory (default: a new one)")
+    parser.add_argument("--disk", action="store_true", help="also run it uninterrupted with "
+                        "--keep-runs all and compare the disk and the result")
     args = parser.parse_args()
     seed = random.randrange(10**6) if args.seed is None else args.seed
     rng = random.Random(seed)
@@ -76,14 +78,14 @@ def main() -> None:
     print(f"{args.command}: seed {seed}, in {root}; uninterrupted: {took:.0f} s, runs "
           f"{disk_bytes(clean / 'runs') / 1e6:.1f} MB, in all {disk_bytes(clean) / 1e6:.1f} MB",
           flush=True)
-    if args.command == "diagnose":
+    if args.disk:
         every = root / "clean-keep-all"
         timed([*argv, "--out", str(every), "--keep-runs", "all"])
         runs = len(list((every / "runs").iterdir()))
         print(f"with every file kept: runs {disk_bytes(every / 'runs') / 1e6:.1f} MB "
               f"({disk_bytes(every / 'runs') / runs / 1e6:.2f} MB a run over {runs} runs), in all "
               f"{disk_bytes(every) / 1e6:.1f} MB; {disk_bytes(every) / disk_bytes(clean):.1f} "
-              f"times the default's; diagnosis.json "
+              f"times the default's; {result} "
               f"{'equal' if not soak.differing_keys(clean / result, every / result) else 'DIFFERS'}",
               flush=True)
     equal = 0
