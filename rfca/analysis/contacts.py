@@ -27,6 +27,21 @@ def contact_statistics(contacts: pd.DataFrame, n_particles: int) -> dict:
     return stats
 
 
+def floaters(contacts: pd.DataFrame, n_particles: int, min_contacts: int = 3) -> int:
+    """Discs with fewer than ``min_contacts`` contacts carrying a compressive normal force (PFC's
+    floaters, 3 by default): rattlers a genesis leaves out of the load-bearing network."""
+    loaded = contacts[contacts["normal_force_N"] > 0]
+    per_disc = pd.concat([loaded["id1"], loaded["id2"]]).value_counts()
+    return int(n_particles - (per_disc >= min_contacts).sum())
+
+
+def mean_contact_stress_MPa(contacts: pd.DataFrame, area_mm2: float, thickness_mm: float) -> float:
+    """The mean stress the contact forces hold, sum(f_n l) / (2 A t) with the branch length l =
+    R1 + R2 (compression positive): at bonding, the stress a genesis locks into the specimen."""
+    moment = (contacts["normal_force_N"] * (contacts["r1_mm"] + contacts["r2_mm"])).sum()   # N mm
+    return float(moment / (2.0 * area_mm2 * thickness_mm))
+
+
 def evolution(snapshots: dict[str, pd.DataFrame], strains: dict[str, float],
               n_particles: int) -> pd.DataFrame:
     """One row per snapshot, ordered by axial strain: how the contact network changes."""

@@ -186,6 +186,25 @@ def test_contact_statistics_types_shares_and_coordination():
     assert s["force_share_type_I"] == pytest.approx(0.6) and s["n_type_III"] == 1
 
 
+def test_floaters_are_discs_with_fewer_than_three_loaded_contacts():
+    # disc 0 has three compressive contacts, disc 1 two (one bond in tension does not count),
+    # discs 2-4 one each, disc 5 none
+    df = pd.DataFrame({"id1": [0, 0, 0, 1, 1], "id2": [1, 2, 3, 4, 2],
+                       "normal_force_N": [1.0, 1.0, 1.0, 2.0, -1.0]})
+    assert contacts.floaters(df, n_particles=6) == 5
+    assert contacts.floaters(df, n_particles=6, min_contacts=1) == 1
+
+
+def test_mean_contact_stress_of_a_square_lattice_is_its_applied_stress():
+    # an n x n square lattice of discs of radius r under an isotropic stress p: each contact holds
+    # f = p 2r t, and the 2 n (n - 1) contacts over the area (2 r n)^2 give p as n grows
+    n, r, t, p = 40, 0.5, 1.0, 0.2
+    f = p * 2 * r * t
+    df = pd.DataFrame({"normal_force_N": [f] * (2 * n * (n - 1)), "r1_mm": r, "r2_mm": r})
+    assert contacts.mean_contact_stress_MPa(df, (2 * r * n) ** 2, t) == pytest.approx(
+        p * (n - 1) / n)
+
+
 @pytest.mark.parametrize("shape, kind", [("vertical", "axial splitting"), ("inclined", "shear"),
                                          ("uniform", "diffuse")])
 def test_macro_crack_orientation_and_kind(shape, kind):
