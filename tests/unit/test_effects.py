@@ -113,6 +113,43 @@ def test_effects_command_prints_the_table_and_json(capsys):
     assert " ".join(text.split()).count("(S_ref / S(H))^n") == 1   # physics wrapped, not cut
 
 
+@pytest.mark.parametrize("e", effects.EFFECTS, ids=lambda e: e.name)
+def test_every_effect_has_a_physical_range_inside_its_allowed_one_with_a_source(e):
+    lo, hi = e.physical
+    a_lo, a_hi = e.allowed
+    assert a_lo <= lo < hi <= a_hi
+    assert len(e.source) > 40 and e.bound in ("cut", "prior")
+    assert e.prior_sd is None or 0 < e.prior_sd < hi - lo
+    assert e.implausible(e.off) is None   # the base model is never judged
+    assert e.implausible(0.5 * (lo + hi)) is None
+
+
+def test_a_value_outside_the_physical_range_is_implausible_with_value_range_and_source():
+    stiff = effects.effect("fine_stiffness")
+    assert stiff.bound == "cut" and stiff.physical[1] == 1.0   # fly ash is softer than quartz
+    reason = stiff.implausible(1.38)
+    assert "1.38" in reason and "0.2 .. 1" in reason and "Rock Physics Handbook" in reason
+    assert stiff.implausible(0.7) is None
+    dense = effects.effect("density_by_H")   # a prior: its tails reach PRIOR_Z sd beyond
+    assert dense.bound == "prior"
+    edge = dense.physical[1] + effects.PRIOR_Z * dense.prior_sd
+    assert dense.implausible(0.99 * edge) is None
+    assert "prior" in dense.implausible(1.01 * edge) and "Table 1" in dense.implausible(0.1)
+
+
+def test_the_json_listing_and_the_table_carry_the_physical_range_and_its_source(capsys):
+    assert cli.main(["effects", "--json"]) == 0
+    for d in json.loads(capsys.readouterr().out):
+        e = effects.effect(d["name"])
+        assert d["physical"] == list(e.physical) and d["source"] == e.source
+        assert d["bound"] == e.bound and d["prior_sd"] == e.prior_sd
+    assert cli.main(["effects"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for e in effects.EFFECTS:
+        assert f"Physical range: {e.source}." in text
+    assert "0.2 .. 1 (cut)" in text and "-0.2 .. 0 (prior, sd 0.017)" in text
+
+
 @pytest.mark.parametrize("key, value, allowed", [
     ("binder_dilution_exponent", -0.5, "[0, 3]"),
     ("binder_dilution_exponent", float("nan"), "[0, 3]"),
