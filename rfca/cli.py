@@ -99,7 +99,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "the fitted relations, the batch recipe; options override the TOML file's values",
                "rfca design campaigns/designs/weathered_rock.toml --out runs/design"),
     "effects": ("the effect library: each effect's physics, [options] key, off value, plausible "
-                "range and unit", "rfca effects --json"),
+                "range, physical range with its source, and unit", "rfca effects --json"),
     "profiles": ("list the specimen profiles and what each scales", "rfca profiles"),
 }
 
