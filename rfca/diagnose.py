@@ -33,7 +33,7 @@ import shutil
 import sys
 import time
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -201,6 +201,8 @@ class Surrogate:
     bounds: tuple[np.ndarray, np.ndarray]
     design_effect: float = 1.0   # chi-square is divided by it (rows on one specimen correlate)
     correlation: np.ndarray | None = None   # rows x rows (row_correlation); None: independent
+    # per column with a prior (Effect.prior_sd): its physical range and its tails' sd in x
+    priors: dict[int, tuple[float, float, float]] = field(default_factory=dict)
 
     def inflation(self, whitened: np.ndarray) -> float:
         """How much more a pattern ``whitened`` (a noise-whitened column) varies than on
@@ -219,18 +221,50 @@ class Surrogate:
 
     def fit(self, cols: list[int], rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The bounded weighted least-squares fit of columns ``cols`` on ``rows``, weighted by
-        the noise at the base point and then again at the first fit's point; (x, covariance)."""
-        from scipy.optimize import lsq_linear
+        the noise at the base point and then again at the first fit's point, with the priors'
+        tails as penalties; (x, covariance)."""
         a, d = self.A[:, cols], self.target - self.base
-        lo, hi = self.bounds[0][cols], self.bounds[1][cols]
         x = np.zeros(len(cols))
         for _ in range(2):
             w = 1.0 / np.sqrt(self.variance(x, cols))
-            x = lsq_linear(a[rows] * w[rows, None], d[rows] * w[rows], (lo, hi)).x
+            x = self._solve(a[rows] * w[rows, None], d[rows] * w[rows], cols)
         w = 1.0 / np.sqrt(self.variance(x, cols))
         aw = a[rows] * w[rows, None]
         cov = np.linalg.pinv(aw.T @ aw)
         return x, cov
+
+    def _solve(self, aw: np.ndarray, dw: np.ndarray, cols: list[int]) -> np.ndarray:
+        """min |aw x - dw|^2 + the priors' penalty within the bounds. A column past its prior's
+        range is refitted held on that side with its tail as one more row: the tail is convex
+        and 0 at the edge, so the penalized minimum lies on the side the data chose."""
+        from scipy.optimize import lsq_linear
+        lo, hi = self.bounds[0][cols].copy(), self.bounds[1][cols].copy()
+        x = lsq_linear(aw, dw, (lo, hi)).x
+        extra_a, extra_d = [], []
+        for k, c in enumerate(cols):
+            if c not in self.priors:
+                continue
+            p_lo, p_hi, sd = self.priors[c]
+            if p_lo <= x[k] <= p_hi:
+                continue
+            edge = p_hi if x[k] > p_hi else p_lo
+            lo[k], hi[k] = (edge, hi[k]) if x[k] > p_hi else (lo[k], edge)
+            row = np.zeros(len(cols))
+            row[k] = 1.0 / sd
+            extra_a.append(row)
+            extra_d.append(edge / sd)
+        if not extra_a:
+            return x
+        return lsq_linear(np.vstack([aw, extra_a]), np.concatenate([dw, extra_d]), (lo, hi)).x
+
+    def prior_penalty(self, x: np.ndarray, cols: list[int]) -> float:
+        """The priors' -2 log density at x (0 inside their ranges)."""
+        total = 0.0
+        for xi, c in zip(x, cols):
+            if c in self.priors:
+                p_lo, p_hi, sd = self.priors[c]
+                total += (max(p_lo - xi, xi - p_hi, 0.0) / sd) ** 2
+        return total
 
     def residual(self, x: np.ndarray, cols: list[int]) -> np.ndarray:
         """log(predicted) - log(measured), per row."""
@@ -319,14 +353,20 @@ def build_surrogate(problem: Problem, base: Observation, params: list[Observatio
     # fit running to a far bound on a straight line is not a prediction) and within the bounds
     lo = [max(min(-u / s, (1 - u) / s), -TRUST_STEPS) for u, s in zip(u0, steps)]
     hi = [min(max(-u / s, (1 - u) / s), TRUST_STEPS) for u, s in zip(u0, steps)]
-    for e in problem.effects:
+    priors = {}
+    for j, e in enumerate(problem.effects):
         s = [e.strength(v) / e.strength(e.probe) for v in e.plausible] + [0.0]
         lo.append(max(min(s), -TRUST_STEPS))
         hi.append(min(max(s), TRUST_STEPS))
+        if e.prior_sd is not None:   # the physical range and its tails' sd, in x (a prior's
+            # knob is linear, so its sd in x is prior_sd over the probe's strength)
+            unit = abs(e.strength(e.probe))
+            edges = sorted(e.strength(v) / e.strength(e.probe) for v in e.physical)
+            priors[len(problem.parameters) + j] = (*edges, e.prior_sd / unit)
     corr = row_correlation(problem, base.log_values)
     return Surrogate(base.log_mean, np.column_stack(a), np.column_stack(var_a), noise,
                      np.log(t["value"].to_numpy(float)), columns, (np.array(lo), np.array(hi)),
-                     design_effect(problem, corr), corr)
+                     design_effect(problem, corr), corr, priors)
 
 
 def screen(problem: Problem, base: Observation, obs) -> Surrogate:
@@ -341,6 +381,11 @@ def screen(problem: Problem, base: Observation, obs) -> Surrogate:
     effects = [obs({"parameters": p.base_values(), "effect": e.name, "effect_value": e.probe},
                    tests=e.tests, seeds=p.screen_seeds) for e in p.effects]
     return build_surrogate(p, base, params, effects)
+
+
+def nameable(candidate: dict) -> bool:
+    """A candidate that may be named: significant, at a physically plausible value."""
+    return candidate["significant"] and not candidate["implausible"]
 
 
 def point_of(problem: Problem, x: np.ndarray, effect: Effect | None) -> dict:
@@ -398,7 +443,9 @@ def candidates(problem: Problem, s: Surrogate) -> list[dict]:
             ends = [float(np.clip(x[-1] + z * sd, *s.bounds_of(cols[-1]))) for z in (-1.96, 1.96)]
             vals = sorted(e.at_strength(t * s_probe) for t in ends)
             entry.update(value=entry["point"]["effect_value"], interval_95=vals, unit=e.unit,
-                         strength=float(x[-1]), strength_sd=sd)
+                         strength=float(x[-1]), strength_sd=sd, physical=list(e.physical),
+                         bound=e.bound, prior_penalty=s.prior_penalty(x, cols),
+                         implausible=e.implausible(entry["point"]["effect_value"]))
         out.append(entry)
     base = out[0]
     absorbed = absorbed_by_base(problem, s)
@@ -410,7 +457,9 @@ def candidates(problem: Problem, s: Surrogate) -> list[dict]:
         # the chi-squares are divided by the design effect; the ratio is judged against the
         # variance of this effect's own signature
         c["variance_inflation"] = s.inflation(left[:, j])
-        lr = max(base["chi2"] - c["chi2"], 0.0) * s.design_effect / c["variance_inflation"]
+        # a prior's penalty at the fitted value is paid from the ratio (a penalized likelihood)
+        lr = max(max(base["chi2"] - c["chi2"], 0.0) * s.design_effect / c["variance_inflation"]
+                 - c["prior_penalty"], 0.0)
         p = float(stats.chi2.sf(lr, 1))
         c.update(likelihood_ratio=lr, p_value=p,
                  p_value_corrected=min(1.0, p * len(problem.effects)),
@@ -577,7 +626,7 @@ class Diagnosis:
             stage(2, f"{len(p.parameters)} base parameters and {len(p.effects)} effects")
             surrogate = screen(p, base, obs)
             ranked = candidates(p, surrogate)
-            refit, best = ranked[0], next((c for c in ranked[1:] if c["significant"]), None)
+            refit, best = ranked[0], next((c for c in ranked[1:] if nameable(c)), None)
             stage(3, "held-out reruns of the base refit" + (f" and of {best['effect']}"
                                                           if best else ""))
             confirmed = {m["effect"]: self.held_out(m, obs, surrogate)
@@ -633,6 +682,10 @@ class Diagnosis:
         if best is None:
             out["verdict"] = ("none: no effect improves the held-out fit significantly over the "
                               f"base refit (Bonferroni-corrected p < {ALPHA} and a better score)")
+            rejected = [c["effect"] for c in ranked[1:] if c["significant"] and c["implausible"]]
+            if rejected:   # what the data alone would have named, and why it is not
+                out["verdict"] = ("none: " + ", ".join(rejected) + " would improve it but only "
+                                  "outside its physical range (implausible)")
             return out
         mine = confirmed[best["effect"]]
         best["reruns"] = mine
@@ -649,7 +702,7 @@ class Diagnosis:
         # not separable: fitting every row about as well, and predicting the held-out H about
         # as well or with the same signature (the held-out score can differ only where a fit
         # meets the end of an effect's plausible range)
-        twins = [c["effect"] for c in ranked[1:] if c is not best and c["significant"]
+        twins = [c["effect"] for c in ranked[1:] if c is not best and nameable(c)
                  and c["chi2"] - best["chi2"] < SEPARATION_CHI2
                  and (c["score"] - best["score"] < SEPARATION_CHI2
                       or cosines[c["effect"]] > SAME_SIGNATURE)]
@@ -744,7 +797,8 @@ def summary_text(summary: dict) -> str:
                      f"p (corrected) {c['p_value_corrected']:.3g}"
                      + ("  significant" if c["significant"] else "")
                      + (f"  (90% power from {100 * c['detectability']['detectable_size']:.0f}%)"
-                        if c["detectability"]["detectable_size"] is not None else ""))
+                        if c["detectability"]["detectable_size"] is not None else "")
+                     + (f"\n      implausible: {c['implausible']}" if c["implausible"] else ""))
     after = "-" if summary["gap_after"] is None else f"{summary['gap_after']:.1f}%"
     excess = ("-" if summary["gap_excess_after"] is None
               else f"{summary['gap_excess_after']:.1f}%")

@@ -108,7 +108,7 @@ def diagnose_twin(tmp_path, base, hidden, trial, effect_names=None) -> dict:
 
 
 @pytest.mark.parametrize("hidden, value, tried", [
-    ("fine_stiffness", 2.0, None), ("density_by_H", 0.1, None),
+    ("fine_stiffness", 0.5, None), ("density_by_H", -0.1, None),
     ("fine_bond_strength", 0.6, "platen_friction,fine_stiffness,fine_bond_strength,density_by_H")])
 def test_a_hidden_effect_is_named_and_the_held_out_gap_shrinks(tmp_path, base, hidden, value,
                                                                tried):
@@ -150,24 +150,56 @@ def test_binder_dilution_and_fine_bond_strength_are_not_separable(tmp_path, base
 
 
 def test_a_diagnosis_writes_its_record_and_a_campaign_with_the_effect(tmp_path, base):
-    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 1.8}, 3)
+    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 0.55}, 3)
     out = tmp_path / "d3" / "diagnosis"
     for key in ("disagreements", "candidates", "named_effect", "not_separable_from",
                 "gap_before", "gap_after", "runs"):
         assert key in s
     assert s["runs"] <= sum(s["planned_runs"].values())
-    # the stiffer fines raise the modulus most at H = 0.5
+    # the softer fines lower the modulus most at H = 0.5
     worst = max(s["disagreements"], key=lambda d: abs(d["gap_pct"]) if d["quantity"] ==
                 "E_gauge_MPa" else 0)
-    assert worst["fine_fraction"] == 0.5 and worst["direction"] == "simulation low"
+    assert worst["fine_fraction"] == 0.5 and worst["direction"] == "simulation high"
     toml = campaign.load(out / "with_effect.toml")
     assert toml.options.fine_stiffness_factor == pytest.approx(s["with_effect"]["point"]["effect_value"])
-    assert 1.3 <= toml.options.fine_stiffness_factor <= 2.0
+    assert 0.5 <= toml.options.fine_stiffness_factor <= 0.77
     assert toml.seeds == (1, 2, 3, 4) and set(toml.tests) == {"uct", "tension", "triaxial"}
     again = diagnose.Diagnosis(diagnose.problem_from(out / "measured.csv", base, None, None, 4),
                                out).run(say=lambda _: None)
     assert {k: again[k] for k in ("named_effect", "gap_before", "gap_after")} == \
         {k: s[k] for k in ("named_effect", "gap_before", "gap_after")}
+
+
+def test_an_effect_fitted_outside_its_physical_range_is_implausible_and_not_named(tmp_path,
+                                                                                  base):
+    # fly-ash discs stiffer than quartz ones: the data ask for it, the grain moduli do not
+    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 2.0}, 4)
+    c = next(c for c in s["candidates"] if c["effect"] == "fine_stiffness")
+    assert c["significant"] and c["value"] > 1.0 and c["bound"] == "cut"
+    assert c["physical"] == [0.2, 1.0] and "outside its physical range 0.2 .. 1" in c["implausible"]
+    assert s["named_effect"] != "fine_stiffness"
+    assert "fine_stiffness" not in s["not_separable_from"]
+    if s["named_effect"] is None:
+        assert "fine_stiffness" in s["verdict"] and "implausible" in s["verdict"]
+    assert "implausible: fine_stiffness = " in diagnose.summary_text(s)
+    import json
+    record = json.loads((tmp_path / "d4" / "diagnosis" / "diagnosis.json").read_text())
+    assert next(c for c in record["candidates"] if c["effect"] == "fine_stiffness")["implausible"]
+
+
+def test_a_prior_pulls_a_fit_beyond_its_range_to_the_penalized_optimum_and_charges_it():
+    ones, zeros = np.ones(6), np.zeros(6)
+    # the data ask for x = 1 (precision 6); the prior is flat on [-2, 0] with tails of sd 0.17
+    s = diagnose.Surrogate(base=zeros, A=ones[:, None], var_a=zeros[:, None], noise=ones,
+                           target=ones, columns=["x"], bounds=(np.array([-2.0]), np.array([2.0])),
+                           priors={0: (-2.0, 0.0, 0.17)})
+    x, _ = s.fit([0], ones.astype(bool))
+    assert x[0] == pytest.approx(6 / (6 + 0.17**-2), rel=1e-6)
+    assert s.prior_penalty(x, [0]) == pytest.approx((x[0] / 0.17) ** 2)
+    from dataclasses import replace
+    inside = replace(s, target=-ones)   # a value the range holds is not pulled
+    x, _ = inside.fit([0], ones.astype(bool))
+    assert x[0] == pytest.approx(-1.0) and inside.prior_penalty(x, [0]) == 0.0
 
 
 def test_bad_inputs_are_refused_before_any_run(tmp_path, base):
@@ -202,7 +234,7 @@ def test_a_directory_holding_only_content_addressed_stores_can_be_claimed(tmp_pa
 
 def test_the_diagnosis_figure_and_report_section_draw_from_the_record(tmp_path, base):
     from rfca import report
-    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 1.8}, 3)
+    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 0.55}, 3)
     figs, tables = report.diagnosis_blocks(s, tmp_path)
     assert (tmp_path / "diagnosis.png").stat().st_size > 10_000
     assert "fine_stiffness" in tables[0]["html"] and "(base refit)" in tables[0]["html"]
@@ -244,7 +276,7 @@ def test_the_analytic_power_is_the_rate_at_which_the_likelihood_ratio_test_names
 
 
 def test_the_gap_beyond_the_noise_floor_is_what_a_named_effect_removes(tmp_path, base):
-    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 2.0}, 4)
+    s = diagnose_twin(tmp_path, base, {"fine_stiffness": 0.5}, 4)
     assert s["named_effect"] == "fine_stiffness"
     floor = s["noise_floor_pct"]
     assert s["gap_excess_before"] == pytest.approx(math.sqrt(s["gap_before"]**2 - floor**2))
