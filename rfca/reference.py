@@ -290,16 +290,22 @@ def cli_markdown(command: str) -> str:
 
 
 def effects_markdown() -> str:
-    """The effect library as a table."""
+    """The effect library as a table, then each effect's physical range with its source."""
     from .effects import EFFECTS
-    rows = ["| effect | `[options]` key | off | plausible | allowed | unit | physics |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| effect | `[options]` key | off | plausible | physical | allowed | unit | physics |",
+            "|---|---|---|---|---|---|---|---|"]
+    ranges = ["", "| effect | physical range | used as | source and reasoning |",
+              "|---|---|---|---|"]
     for e in EFFECTS:
         key = f"`{e.switch}` + `{e.key}`" if e.switch else f"`{e.key}`"
+        physical = f"{e.physical[0]:g} to {e.physical[1]:g}"
         rows.append(f"| `{e.name}` | {key} | {e.off:g} | {e.plausible[0]:g} to "
-                    f"{e.plausible[1]:g} | {e.allowed[0]:g} to {e.allowed[1]:g} | {e.unit} | "
-                    f"{_cell(e.physics)} |")
-    return "\n".join(rows) + "\n"
+                    f"{e.plausible[1]:g} | {physical} | {e.allowed[0]:g} to {e.allowed[1]:g} | "
+                    f"{e.unit} | {_cell(e.physics)} |")
+        used = "hard cut" if e.prior_sd is None else f"prior (tails sd {e.prior_sd:g})"
+        span = f"{physical} {e.unit}".rstrip()
+        ranges.append(f"| `{e.name}` | {span} | {used} | {_cell(e.source)} |")
+    return "\n".join(rows + ranges) + "\n"
 
 
 def quantities_markdown() -> str:
