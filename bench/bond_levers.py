@@ -1,7 +1,8 @@
 """The levers of strength one at a time, side by side on the same specimens: the bond model
-(YADE's cohesive bond against PFC's parallel bond) and the bond gap (bonds also between near
-neighbours, 1.15, against touching pairs only, 1.0), each alone and together, as UCTs with Table
-3's parameters on every (H, seed) specimen. Reported per lever over the seeds (mean, sample sd):
+(YADE's cohesive bond against PFC's parallel bond), the bond gap (bonds also between near
+neighbours, 1.15, against touching pairs only, 1.0) and the genesis stress (the specimen's
+compaction stress, whose tenth the packing is seated at), each alone and together, as UCTs with
+Table 3's parameters on every (H, seed) specimen. Reported per lever over the seeds (mean, sample sd):
 UCS, E at the platens and at the gauge, the bonded network's coordination number and bonds per
 disc, the share of bonds broken in tension, and the loading's wall seconds per 1,000 steps; with
 each lever's ratio to the baseline (cohesive, 1.15) and the Welch p of the difference (seeds as
@@ -9,13 +10,18 @@ replicates). The runs of both models alternate on the two cores, so the cost col
 the same machine state.
 
     .venv/bin/python bench/bond_levers.py [--profile quick] [-H 0.1 0.7] [--seeds 3]
-        [--levers cohesive:1.15,parallel:1.15,cohesive:1.0,parallel:1.0] [--workdir DIR] [--out F]
+        [--levers cohesive:1.15,parallel:1.15,cohesive:1.0,parallel:1.0,parallel:1.0:5]
+        [--workdir DIR] [--out F]
+
+A lever is bond_model:bond_gap_factor[:compaction_stress_MPa] (the profile's compaction stress
+if left out).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import tempfile
+from dataclasses import replace
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -24,13 +30,14 @@ import pandas as pd
 from scipy import stats
 
 from rfca import runner, specimen
-from rfca.analysis import study
+from rfca.analysis import contacts, study
 from rfca.materials import ModelOptions
 from rfca.runspec import LoadingSpec, RunSpec
 from rfca.stages.specimen import prepare_specimen
 
-QUANTITIES = ("peak_MPa", "E_MPa", "E_gauge_MPa", "coordination_number", "bonds_per_disc",
-              "tensile_break_share", "loading_s_per_1000_steps")
+QUANTITIES = ("porosity", "peak_MPa", "E_MPa", "E_gauge_MPa", "coordination_number",
+              "coordination_at_0.5MPa", "floater_share", "bonds_per_disc", "tensile_break_share",
+              "loading_s_per_1000_steps")
 
 
 def measure(run_dir: Path) -> dict:
@@ -40,17 +47,29 @@ def measure(run_dir: Path) -> dict:
     network = study.run_statistics(run_dir)[0].set_index("label").loc["bonded"]
     breaks = pd.read_csv(run_dir / "cracks.csv")
     n_discs = len(pd.read_csv(run_dir / "particles.csv"))
-    return {"peak_MPa": result["peak_MPa"], "E_MPa": result["E_MPa"],
+    evolution = study.run_statistics(run_dir)[0].set_index("label")
+    at_half = (float(evolution.loc["s0.5MPa", "coordination_number"])
+               if "s0.5MPa" in evolution.index else float("nan"))   # a specimen weaker than 0.5 MPa
+    built = json.loads((run_dir / "specimen" / "specimen.json").read_text())
+    bonded = pd.read_csv(run_dir / "contacts_bonded.csv")
+    return {"porosity": built["porosity"], "peak_MPa": result["peak_MPa"], "E_MPa": result["E_MPa"],
             "E_gauge_MPa": result["E_gauge_MPa"],
             "coordination_number": float(network["coordination_number"]),
+            "coordination_at_0.5MPa": at_half,
+            "floater_share": contacts.floaters(bonded, n_discs) / n_discs,
             "bonds_per_disc": summary["n_bonds_initial"] / n_discs,
             "tensile_break_share": float((breaks["mode"] == "tensile").mean()) if len(breaks) else 0.0,
             "loading_s_per_1000_steps": 1000 * summary["loading_wall_s"] / summary["loading_steps"]}
 
 
-def lever(text: str) -> tuple[str, float]:
-    model, gap = text.split(":")
-    return model, float(gap)
+def lever(text: str) -> tuple[str, float, float | None]:
+    model, gap, *stress = text.split(":")
+    return model, float(gap), float(stress[0]) if stress else None
+
+
+def name(lever_: tuple[str, float, float | None]) -> str:
+    model, gap, stress = lever_
+    return f"{model}:{gap}" + (f":{stress:g}MPa" if stress is not None else "")
 
 
 def main() -> None:
@@ -65,42 +84,53 @@ def main() -> None:
     args = parser.parse_args()
     levers = [lever(t) for t in args.levers.split(",")]
     seeds = range(1, args.seeds + 1)
+    stresses = sorted({stress for _, _, stress in levers}, key=lambda x: (x is not None, x or 0))
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.workdir or tmp)
-        specs = {(h, s): specimen.profile(args.profile).specimen(h, seed=s) for h in args.H for s in seeds}
-        for (h, s), spec in specs.items():
-            prepare_specimen(spec, root / f"specimen-H{h}-{s}")
-        runs = {(m, g, h, s): RunSpec(specimen=specs[(h, s)], options=ModelOptions(
-                    bond_model=m, bond_gap_factor=g), loading=LoadingSpec(test="uct", vtk_every=0))
-                for h in args.H for s in seeds for m, g in levers}
+
+        def specimen_dir(h: float, s: int, stress: float | None) -> Path:
+            return root / (f"specimen-H{h}-{s}" + (f"-{stress:g}MPa" if stress is not None else ""))
+
+        specs = {}
+        for h in args.H:
+            for s in seeds:
+                for stress in stresses:
+                    spec = specimen.profile(args.profile).specimen(h, seed=s)
+                    specs[(h, s, stress)] = spec if stress is None else replace(
+                        spec, compaction_stress_MPa=stress)
+                    prepare_specimen(specs[(h, s, stress)], specimen_dir(h, s, stress))
+        runs = {(lv, h, s): RunSpec(specimen=specs[(h, s, lv[2])], options=ModelOptions(
+                    bond_model=lv[0], bond_gap_factor=lv[1]), loading=LoadingSpec(test="uct", vtk_every=0))
+                for h in args.H for s in seeds for lv in levers}
 
         def one(key):
-            m, g, h, s = key
-            out = root / f"uct-{m}-{g}-H{h}-{s}"
+            lv, h, s = key
+            model, gap, stress = lv
+            out = root / (f"uct-{model}-{gap}-H{h}-{s}" + (f"-{stress:g}MPa" if stress is not None else ""))
             if not (out / "result.json").exists():
-                runner.run(runs[key], out, specimen_dir=root / f"specimen-H{h}-{s}")
-            print(f"done {m} gap {g} H {h} seed {s}", flush=True)
+                runner.run(runs[key], out, specimen_dir=specimen_dir(h, s, stress))
+            print(f"done {name(lv)} H {h} seed {s}", flush=True)
             return key, measure(out)
 
         with ThreadPoolExecutor(max_workers=2) as pool:
             rows = dict(pool.map(one, runs))
     record = {"profile": args.profile, "H": args.H, "seeds": args.seeds,
-              "levers": [f"{m}:{g}" for m, g in levers],
-              "per_run": {f"{m}:{g}:H{h}:seed{s}": row for (m, g, h, s), row in rows.items()},
+              "levers": [name(lv) for lv in levers],
+              "per_run": {f"{name(lv)}:H{h}:seed{s}": row for (lv, h, s), row in rows.items()},
               "summary": {}}
     base = levers[0]
     for h in args.H:
-        for m, g in levers:
+        for lv in levers:
             entry = {}
             for q in QUANTITIES:
-                v = np.array([rows[(m, g, h, s)][q] for s in seeds])
-                b = np.array([rows[(*base, h, s)][q] for s in seeds])
+                v = np.array([rows[(lv, h, s)][q] for s in seeds])
+                b = np.array([rows[(base, h, s)][q] for s in seeds])
                 entry[q] = {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else None,
                             "over_baseline": float(v.mean() / b.mean()) if b.mean() else None,
                             "welch_p": float(stats.ttest_ind(v, b, equal_var=False).pvalue)
-                            if len(v) > 1 and (m, g) != base else None}
-            record["summary"][f"{m}:{g}:H{h}"] = entry
-            print(f"H {h} {m:9s} gap {g:4}: " + "  ".join(
+                            if len(v) > 1 and lv != base else None}
+            record["summary"][f"{name(lv)}:H{h}"] = entry
+            print(f"H {h} {name(lv):22s}: " + "  ".join(
                 f"{q} {entry[q]['mean']:.4g}+-{entry[q]['sd'] or 0:.2g} (x{entry[q]['over_baseline'] or 0:.2f}"
                 + (f", p {entry[q]['welch_p']:.3f})" if entry[q]['welch_p'] is not None else ")")
                 for q in QUANTITIES), flush=True)
