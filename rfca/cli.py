@@ -123,6 +123,11 @@ RUN_FLAGS = {**SPECIMEN_FLAGS, "sigma3_MPa": "--sigma3", "strain_rate_per_s": "-
              "fast_rate_until_broken": "--fast-rate-until-broken",
              "post_peak_drop": "--post-peak-drop", "vtk_every": "--vtk-every",
              "test_threads": "--threads"}
+# the directories, files and names a command's flags give, by the field their refusal names
+JOB_FLAGS = {"out": "--out", "measured data": "--measured", "campaign file": "--campaign",
+             "parameter": "--param", "effect": "--effects", "effects": "--effects"}
+COMMAND_FLAGS = {"run": {"out": "--out", "specimen": "--specimen"}, "specimen": {"out": "--out"},
+                 "campaign": {"out": "--out"}, "calibrate": JOB_FLAGS, "diagnose": JOB_FLAGS}
 GRAIN_DENSITY_FLAGS = {"rho_fine_g_cm3": "--grain-densities FINE",
                        "rho_coarse_g_cm3": "--grain-densities COARSE"}
 
@@ -136,7 +141,7 @@ def _named_by_flags(flags: dict[str, str]) -> Iterator[None]:
     except InputError as exc:
         if exc.field not in flags:
             raise
-        raise InputError(flags[exc.field], exc.value, exc.allowed) from None
+        raise InputError(flags[exc.field], exc.value, exc.allowed, exc.where) from None
 
 
 def _workers(args: argparse.Namespace) -> int | None:
@@ -599,7 +604,8 @@ def _effects(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        return args.func(args)
+        with _named_by_flags(COMMAND_FLAGS.get(args.command, {})):
+            return args.func(args)
     except BrokenPipeError:
         # the reader of the output (head, less) stopped early: end as a shell tool does, and keep
         # Python's flush at exit from raising again

@@ -21,8 +21,8 @@ from .engines import get_engine
 from .errors import InputError, RfcaError
 from .runspec import RunSpec
 from .stages.specimen import cached_specimen, packer_and_key
-from .workspace import (SPEC_FILE, STATUS_FILE, gzip_in_place, keep_only, write_json_atomic,
-                        write_text_atomic)
+from .workspace import (SHAREABLE, SPEC_FILE, STATUS_FILE, gzip_in_place, keep_only,
+                        write_json_atomic, write_text_atomic)
 
 PROGRESS_MODES = ("bar", "jsonl", "quiet")
 # what a finished run keeps: every file ("all", a campaign's) or what the analysis of
@@ -284,6 +284,12 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
             if h not in campaign.fine_fractions:
                 raise InputError("--only-H", h, f"one of the campaign's fine_fractions "
                                  f"{list(campaign.fine_fractions)}")
+    if out.is_dir() and any(out.iterdir()) and not any(
+            (out / name).exists() for name in (results.PLAN_FILE, "inputs.json", *SHAREABLE)):
+        # never write a campaign among a user's own files (a resume, or a directory of
+        # calibration or diagnosis whose runs it reuses, is welcome)
+        raise InputError("out", str(out), "a new or empty directory, or one written by rfca (a "
+                         "campaign, calibration or diagnosis directory)")
     results.write_plan(out, specs, campaign.source)
     archive = None if archive is None else Path(archive).resolve()
     if archive is not None:

@@ -83,3 +83,19 @@ def test_output_piped_into_head_ends_quietly():
     proc = subprocess.run(f"'{sys.executable}' -m rfca.cli effects --json | head -1", shell=True,
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.stdout.strip() and proc.stderr == "", proc.stderr
+
+
+@pytest.mark.parametrize("command, flag, value", [
+    ("run", "--specimen", "{missing}"), ("calibrate", "--measured", "{missing}"),
+    ("calibrate", "--campaign", "{missing}"), ("calibrate", "--param", "nosuch=1:2"),
+    ("diagnose", "--effects", "nosuch"), ("diagnose", "--param", "bond_modulus_MPa=5"),
+    ("calibrate", "--out", str(ROOT / "campaigns")), ("specimen", "--out", str(ROOT / "campaigns")),
+    ("campaign", "--out", str(ROOT / "campaigns"))])
+def test_a_refused_path_or_name_names_its_flag(command, flag, value, tmp_path, capsys):
+    argv = [command, *(a.format(out=str(tmp_path / "out")) for a in REQUIRED[command])]
+    if flag in argv:
+        del argv[argv.index(flag):argv.index(flag) + 2]
+    argv += [flag, value.format(missing=str(tmp_path / "missing"))]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"rfca: error: {flag} = ") and "allowed:" in err, err
