@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import __version__, measured, results
+from . import __version__, archive, measured, results
 from .calibrate import Parameter, parameters_from, positive
 from .campaign import Campaign, measured_campaign_toml, numeric_parameter
 from .effects import Effect, select
@@ -609,7 +609,10 @@ class Diagnosis:
             say(f"stage {k}/{len(STAGES)} {STAGES[k - 1]}: {text} ({done} of at most {total} "
                 f"runs done{eta})")
 
-        with RunPool(scheduler, workers, dashboard=dashboard, layout=layout) as pool:
+        # the report draws the base campaign's runs (results.csv below)
+        drawn = archive.drawn_runs(p.specs(p.base_point()))
+        with RunPool(scheduler, workers, dashboard=dashboard, layout=layout,
+                     report_runs=drawn) as pool:
             def obs(point, rows=None, tests=None, seeds=None):
                 # the plan holds every run so far: 'rfca status DIR' follows the diagnosis
                 specs = p.specs(point, rows, tests, seeds)

@@ -173,14 +173,15 @@ class RunPool:
     ``dashboard`` is set (then the scheduler's, on 127.0.0.1). An external ``scheduler`` is
     reached with Dask's own security configuration (distributed.comm.tls.*; docs/security-and-
     disk.md). ``dask_config``: the embedded cluster's Dask settings (default QUIET_DASK; {} for
-    Dask's own). ``layout``: what each finished run keeps (RUN_LAYOUTS)."""
+    Dask's own). ``layout``: what each finished run keeps (RUN_LAYOUTS); ``report_runs``: the
+    run hashes a report will draw, which keep their particles and contact table in any layout."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None,
                  dask_config: dict | None = None, dashboard: bool = False,
-                 layout: str = "all") -> None:
+                 layout: str = "all", report_runs: set[str] = frozenset()) -> None:
         self.scheduler, self.workers = scheduler, workers or os.cpu_count() or 1
         self.dask_config = QUIET_DASK if dask_config is None else dask_config
-        self.dashboard, self.layout = dashboard, layout
+        self.dashboard, self.layout, self.report_runs = dashboard, layout, set(report_runs)
         self._client = self._cluster = self._config = None
 
     def __enter__(self) -> "RunPool":
@@ -226,8 +227,7 @@ class RunPool:
         """Run every spec not yet done into ``out``/runs/<hash>, the specimens built once each
         in ``specimen_cache`` (shared by every caller that names the same cache). With an
         ``archive``, each run is archived as it finishes (rfca.archive)."""
-        drawn = (archive_.drawn_runs(specs) if archive is not None or self.layout == "analysis"
-                 else set())
+        drawn = archive_.drawn_runs(specs) if archive is not None else self.report_runs
         todo = [s for s in specs if results.run_state(out, s.run_hash())[0] != "done"]
         bar = Progress(progress, total=len(specs), done=len(specs) - len(todo),
                        workers=self.workers)
