@@ -210,9 +210,10 @@ ROOT = Path(__file__).resolve().parents[1]
 DIAGNOSIS_EFFECT = "fine_bond_strength"
 
 
-def diagnosis_setting(root: Path) -> list[str]:
+def diagnosis_setting(root: Path, params: tuple[str, ...] = ()) -> list[str]:
     """A small twin diagnosis: uniaxial tests on tiny specimens at three H, two seeds, one effect
-    tried (the fine bond strength) and the default base parameters; its "measured" data are
+    tried (the fine bond strength) and the base parameters ``params`` (--param texts; default:
+    rfca's for the peak and the modulus, 36 runs in all); its "measured" data are
     rfca's own runs with a weaker fine bond (0.5) on seeds 100 and 101 plus 3% noise. Writes the
     base campaign and the data into ``root``; returns `rfca diagnose` without --out."""
     from dataclasses import replace
@@ -234,5 +235,6 @@ def diagnosis_setting(root: Path) -> list[str]:
                                               root / "truth", pool, root / "truth-specimens")
         data.to_csv(measured, index=False)
     return [str(BIN / "rfca"), "diagnose", "--measured", str(measured), "--campaign",
-            str(base_file), "--effects", DIAGNOSIS_EFFECT, "--seeds", "2"]
+            str(base_file), "--effects", DIAGNOSIS_EFFECT, "--seeds", "2",
+            *(a for text in params for a in ("--param", text))]
 

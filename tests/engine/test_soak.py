@@ -36,9 +36,10 @@ def test_a_campaign_killed_in_every_stage_resumes_to_the_numbers_of_a_clean_run(
     assert summary["resumed_after_layer"] is not None and summary["reproducible"]
 
 
-@pytest.mark.timeout(3600)   # a clean diagnosis (30-some tiny runs) and a killed one
+@pytest.mark.timeout(3600)   # a clean diagnosis (30 tiny runs) and a killed one
 def test_a_diagnosis_killed_at_random_moments_resumes_to_the_diagnosis_of_a_clean_run(tmp_path):
-    argv = soak.diagnosis_setting(tmp_path)
+    # one base parameter: 30 runs (bench/soak_long.py soaks the 36-run diagnosis, ten times)
+    argv = soak.diagnosis_setting(tmp_path, ("bond_tensile_strength_MPa=0.1:1.5",))
     started = time.monotonic()
     clean = subprocess.run([*argv, "--out", str(tmp_path / "clean")], capture_output=True,
                            text=True)
