@@ -123,11 +123,13 @@ def main() -> None:
         for lv in levers:
             entry = {}
             for q in QUANTITIES:
-                v = np.array([rows[(lv, h, s)][q] for s in seeds])
-                b = np.array([rows[(base, h, s)][q] for s in seeds])
-                entry[q] = {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else None,
-                            "over_baseline": float(v.mean() / b.mean()) if b.mean() else None,
-                            "welch_p": float(stats.ttest_ind(v, b, equal_var=False).pvalue)
+                # a quantity a run could not give (no modulus fit, no 0.5 MPa reached) is NaN
+                v = np.array([rows[(lv, h, s)][q] for s in seeds], dtype=float)
+                b = np.array([rows[(base, h, s)][q] for s in seeds], dtype=float)
+                entry[q] = {"mean": float(np.nanmean(v)),
+                            "sd": float(np.nanstd(v, ddof=1)) if np.isfinite(v).sum() > 1 else None,
+                            "over_baseline": float(np.nanmean(v) / np.nanmean(b)) if np.nanmean(b) else None,
+                            "welch_p": float(stats.ttest_ind(v, b, equal_var=False, nan_policy="omit").pvalue)
                             if len(v) > 1 and lv != base else None}
             record["summary"][f"{name(lv)}:H{h}"] = entry
             print(f"H {h} {name(lv):22s}: " + "  ".join(
