@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from rfca import runner, specimen
+from rfca.materials import ModelOptions
 from rfca.runspec import LoadingSpec, RunSpec
 
 SPEC = specimen.profile("tiny").specimen(0.3, seed=1)
@@ -36,6 +37,9 @@ RUNS = {
     "tension": RunSpec(specimen=SPEC, loading=LoadingSpec(test="tension")),
     "uct_H0.1": _tiny(0.1, LoadingSpec(test="uct")),
     "uct_H0.7": _tiny(0.7, LoadingSpec(test="uct")),
+    # PFC's parallel bond on the same specimen
+    "uct_parallel": RunSpec(specimen=SPEC, options=ModelOptions(bond_model="parallel"),
+                            loading=LoadingSpec(test="uct")),
 }
 
 

@@ -32,7 +32,7 @@ def load(run_dir: Path, test: str):
 
 
 @pytest.mark.parametrize("name, test", [("uct", "uct"), ("triaxial", "triaxial"),
-                                        ("tension", "tension")])
+                                        ("tension", "tension"), ("uct_parallel", "uct")])
 def test_curve_rises_peaks_and_softens(runs, name, test):
     curve, result, strain, stress = load(runs[name], test)
     i_peak = int(np.argmax(stress))
@@ -295,10 +295,11 @@ def test_a_run_is_drawn_with_its_curve_and_its_cracks(runs):
     assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
 
 
+@pytest.mark.parametrize("name", ["uct", "uct_parallel"])   # the parallel bonds' records too
 def test_an_interrupted_test_resumes_from_its_last_checkpoint_to_the_same_bytes(runs, tmp_path,
-                                                                                monkeypatch):
+                                                                                monkeypatch, name):
     monkeypatch.setattr(launch, "PROGRESS_POLL_S", 0.05)
-    out = tmp_path / "uct"
+    out = tmp_path / name
     every = yade.CONTROLS["checkpoint_records"] * yade.CONTROLS["record_interval"]
 
     def stop_after_a_checkpoint(record):
@@ -306,19 +307,19 @@ def test_an_interrupted_test_resumes_from_its_last_checkpoint_to_the_same_bytes(
             raise Interrupted
 
     with pytest.raises(Interrupted):
-        runner.run(RUNS["uct"], out, progress=stop_after_a_checkpoint)
+        runner.run(RUNS[name], out, progress=stop_after_a_checkpoint)
     assert read_status(out)["reason"].startswith("Interrupted")
     assert (out / "checkpoint.yade.gz").exists()
     records = []
-    result = runner.run(RUNS["uct"], out, progress=records.append)
+    result = runner.run(RUNS[name], out, progress=records.append)
     assert records[0]["stage"] == "loading_resumed" and records[0]["steps"] >= every
     assert all(r["steps"] > records[0]["steps"] for r in records[1:])   # no step run twice
     assert not (out / "checkpoint.yade.gz").exists()   # a finished test carries no checkpoint
     summary = json.loads((out / "summary.json").read_text())
     assert summary["resumed_at_iter"] == records[0]["steps"]
     # the same curve and contacts, to the byte, as a test never interrupted
-    for name in ("curve.csv", "contacts_peak.csv", "cracks.csv"):
-        assert (out / name).read_bytes() == (runs["uct"] / name).read_bytes()
+    for table in ("curve.csv", "contacts_peak.csv", "cracks.csv"):
+        assert (out / table).read_bytes() == (runs[name] / table).read_bytes()
     assert result["reproducible"]
 
 
