@@ -63,7 +63,16 @@ OPTION_RANGES: dict[str, tuple[float, float, str]] = {
     "porosity_slope_per_H": (-0.2, 0.2, "per unit H"),
     "bond_moment_factor": (0.0, 1.0, ""),
     "bond_radius_multiplier": (0.1, 1.0, ""),
+    "genesis_porosity": (0.03, 0.3, ""),   # or 0: the packing as compacted
 }
+
+
+def zero_or_in_range(name: str, value: object, zero_means: str) -> None:
+    """An option that is off at 0 and otherwise in its OPTION_RANGES range."""
+    lo, hi, _ = OPTION_RANGES[name]
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or not (value == 0 or lo <= value <= hi)):
+        raise InputError(name, value, f"0 ({zero_means}) or a number in [{lo:g}, {hi:g}]")
 
 
 @dataclass(frozen=True)
@@ -74,6 +83,10 @@ class ModelOptions:
     bond_model: str = "cohesive"          # BOND_MODELS: YADE's cohesive bond or PFC's parallel bond
     bond_moment_factor: float = 1.0       # parallel bond: beta of sigma = F/A + beta |M| R / I
     bond_radius_multiplier: float = 1.0   # parallel bond: lambda, bond radius = lambda min(R1, R2)
+    contact_release: bool = False         # parallel bond: contacts stress-free at bonding (PFC's
+                                          # reference gap at the overlap): no locked-in force
+    genesis_porosity: float = 0.0         # packing compressed affinely to this porosity before
+                                          # bonding; 0: as compacted
     bond_area_law: str = "pfc2d"          # bond area 2 min(R) t (PFC2D) or min(R)^2 (YADE's own)
     rolling_resistance: bool = False      # moment law at contacts (CohFrictMat.momentRotationLaw)
     rolling_stiffness: float = 0.25       # alphaKr: kr = alphaKr * ks * R1 R2
@@ -92,16 +105,18 @@ class ModelOptions:
         if self.bond_model == "parallel" and self.bond_area_law != "pfc2d":
             raise InputError("bond_area_law", self.bond_area_law, "'pfc2d' with bond_model = "
                              "'parallel' (its area is 2 bond_radius_multiplier min(R) t)")
-        if not isinstance(self.rolling_resistance, bool):
-            raise InputError("rolling_resistance", self.rolling_resistance, "true or false")
+        for name in ("rolling_resistance", "contact_release"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(name, getattr(self, name), "true or false")
+        if self.contact_release and self.bond_model != "parallel":
+            raise InputError("contact_release", self.contact_release, "false with bond_model = "
+                             f"{self.bond_model!r} (it releases the parallel bond's linear contact)")
         for name, (lo, hi, unit) in OPTION_RANGES.items():
-            if name != "bond_strength_weibull_modulus":
+            if name not in ("bond_strength_weibull_modulus", "genesis_porosity"):
                 validate.number(name, getattr(self, name), lo, hi, unit=unit)
-        m = self.bond_strength_weibull_modulus
-        lo, hi, _ = OPTION_RANGES["bond_strength_weibull_modulus"]
-        if isinstance(m, bool) or not isinstance(m, (int, float)) or not (m == 0 or lo <= m <= hi):
-            raise InputError("bond_strength_weibull_modulus", m, "0 (every bond at the nominal "
-                             f"strength) or a number in [{lo:g}, {hi:g}]")
+        zero_or_in_range("bond_strength_weibull_modulus", self.bond_strength_weibull_modulus,
+                         "every bond at the nominal strength")
+        zero_or_in_range("genesis_porosity", self.genesis_porosity, "the packing as compacted")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -25,14 +25,14 @@ R = 0.5e-3                            # disc radius, m
 
 
 def bond_check(tmp_path: Path, case: str, *, r1: float = R, r2: float = R, beta: float = 1.0,
-               multiplier: float = 1.0, **load) -> dict:
+               multiplier: float = 1.0, release: bool = False, **load) -> dict:
     """Render and run bond_check.py for one case; its record."""
     engine = Yade()
     options = ModelOptions(bond_model="parallel", bond_moment_factor=beta,
-                           bond_radius_multiplier=multiplier)
+                           bond_radius_multiplier=multiplier, contact_release=release)
     deck = engine.bond_check_inputs(case, MATERIAL, options, radius1_mm=r1 * 1e3,
                                     radius2_mm=r2 * 1e3, **load)
-    workdir = tmp_path / case
+    workdir = tmp_path / f"{case}-{'released' if release else 'locked'}"
     workdir.mkdir()
     (workdir / "bond_check.py").write_text(deck["bond_check.py"])
     done = subprocess.run(engine.argv(engine.profile(), "bond_check.py"), cwd=workdir,
@@ -129,3 +129,47 @@ def test_a_three_disc_cantilever_breaks_at_its_root_under_the_closed_form_end_lo
     assert out["broken_pair"] == [0, 1] and out["mode"] == "tensile"
     assert out["history"][-1]["applied_force_N"] == pytest.approx(
         SIGMA_C * inertia / (rb * arm), rel=0.01)
+
+
+OVERLAP = 1e-5   # m, the discs' overlap at bonding: a densified genesis leaves such overlaps
+
+
+def test_a_released_contact_locks_in_no_force_and_springs_no_push_after_its_bond_breaks(tmp_path):
+    """With contact_release the contact's reference is the overlap at bonding: no force at the
+    start, the bond breaks at its strength, and the discs, still overlapping, push nothing after.
+    Without it the same pair starts with kn_c u0 locked in and pushes again after the break."""
+    _, area, _ = bond_geometry(R, R, 1.0)
+    released = bond_check(tmp_path, "tension", release=True, speed_m_s=1e-3,
+                          initial_overlap_mm=OVERLAP * 1e3)
+    bond, history = released["bonds"][0], released["history"]
+    assert bond["contact_reference_m"] == pytest.approx(OVERLAP, rel=1e-9)
+    assert history[0]["force_x_N"] == pytest.approx(0.0, abs=1e-12)
+    assert released["mode"] == "tensile"
+    assert abs(history[-1]["force_x_N"]) == pytest.approx(SIGMA_C * area, rel=0.01)
+    half = next(h for h in history if abs(h["force_x_N"]) >= 0.5 * SIGMA_C * area)
+    assert abs(half["force_x_N"] / half["displacement_x_m"]) == pytest.approx(
+        bond_normal_stiffness(R, R, 1.0), rel=0.01)
+    left = released["after_break"]
+    assert left["penetration_m"] > 0.5 * OVERLAP        # the discs still overlap
+    assert left["kn_N_m"] == pytest.approx(bond["kn_contact_N_m"], rel=1e-9)
+    assert left["normal_force_N"] == 0.0 and released["after_break_force_on_a_N"] == 0.0
+
+    locked = bond_check(tmp_path, "tension", speed_m_s=1e-3, initial_overlap_mm=OVERLAP * 1e3)
+    kn_c = locked["bonds"][0]["kn_contact_N_m"]
+    assert abs(locked["history"][0]["force_x_N"]) == pytest.approx(kn_c * OVERLAP, rel=0.01)
+    assert locked["after_break_force_on_a_N"] == pytest.approx(
+        kn_c * locked["after_break"]["penetration_m"], rel=0.01)
+
+
+def test_a_released_bond_in_shear_breaks_at_its_cohesion_and_its_tension_from_the_geometry(tmp_path):
+    out = bond_check(tmp_path, "shear", release=True, speed_m_s=1e-3,
+                     initial_overlap_mm=OVERLAP * 1e3)
+    _, area, _ = bond_geometry(R, R, 1.0)
+    last = out["history"][-1]
+    # the contact's reference is the overlap, so b sliding across stretches the bond alone
+    centres = 2 * R - OVERLAP
+    u = centres - math.hypot(centres, last["displacement_y_m"])
+    sigma = bond_normal_stiffness(R, R, 1.0) * u / area
+    assert out["mode"] == "shear"
+    assert abs(last["force_y_N"]) == pytest.approx(area * (COHESION + sigma * TAN_PHI), rel=0.01)
+    assert out["after_break_force_on_a_N"] < 0.01 * area * COHESION
