@@ -13,15 +13,17 @@ the same machine state.
         [--levers cohesive:1.15,parallel:1.15,cohesive:1.0,parallel:1.0,parallel:1.0:5]
         [--workdir DIR] [--out F]
 
-A lever is bond_model:bond_gap_factor[:compaction_stress_MPa] (the profile's compaction stress
-if left out).
+A lever is bond_model:bond_gap_factor[:compaction_stress_MPa][:release][:porosity=P]: the
+profile's compaction stress if left out; `release` sets contact_release (the parallel bond's
+contacts stress-free at bonding) and `porosity=P` the genesis_porosity (the packing compressed
+to P before bonding), e.g. parallel:1.0:release:porosity=0.1.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import tempfile
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -35,7 +37,23 @@ from rfca.materials import ModelOptions
 from rfca.runspec import LoadingSpec, RunSpec
 from rfca.stages.specimen import prepare_specimen
 
-QUANTITIES = ("porosity", "peak_MPa", "E_MPa", "E_gauge_MPa", "coordination_number",
+
+@dataclass(frozen=True)
+class Lever:
+    """One setting of the levers: the bond model and gap, the genesis stress (None: the
+    profile's), the contacts' release and the genesis porosity (0: as compacted)."""
+
+    model: str
+    gap: float
+    stress: float | None = None
+    release: bool = False
+    porosity: float = 0.0
+
+    def options(self) -> ModelOptions:
+        return ModelOptions(bond_model=self.model, bond_gap_factor=self.gap,
+                            contact_release=self.release, genesis_porosity=self.porosity)
+
+QUANTITIES = ("porosity", "porosity_at_bonding", "locked_in_MPa", "peak_MPa", "E_MPa", "E_gauge_MPa", "coordination_number",
               "coordination_at_0.5MPa", "floater_share", "bonds_per_disc", "tensile_break_share",
               "loading_s_per_1000_steps")
 
@@ -52,7 +70,12 @@ def measure(run_dir: Path) -> dict:
                if "s0.5MPa" in evolution.index else float("nan"))   # a specimen weaker than 0.5 MPa
     built = json.loads((run_dir / "specimen" / "specimen.json").read_text())
     bonded = pd.read_csv(run_dir / "contacts_bonded.csv")
-    return {"porosity": built["porosity"], "peak_MPa": result["peak_MPa"], "E_MPa": result["E_MPa"],
+    area_mm2 = summary["width_m"] * summary["height_m"] * 1e6
+    thickness_mm = json.loads((run_dir / "spec.json").read_text())["material"]["thickness_mm"]
+    return {"porosity": built["porosity"],
+            "porosity_at_bonding": summary.get("porosity_at_bonding", float("nan")),
+            "locked_in_MPa": contacts.mean_contact_stress_MPa(bonded, area_mm2, thickness_mm),
+            "peak_MPa": result["peak_MPa"], "E_MPa": result["E_MPa"],
             "E_gauge_MPa": result["E_gauge_MPa"],
             "coordination_number": float(network["coordination_number"]),
             "coordination_at_0.5MPa": at_half,
@@ -62,14 +85,22 @@ def measure(run_dir: Path) -> dict:
             "loading_s_per_1000_steps": 1000 * summary["loading_wall_s"] / summary["loading_steps"]}
 
 
-def lever(text: str) -> tuple[str, float, float | None]:
-    model, gap, *stress = text.split(":")
-    return model, float(gap), float(stress[0]) if stress else None
+def lever(text: str) -> Lever:
+    model, gap, *rest = text.split(":")
+    fields: dict = {}
+    for token in rest:
+        if token == "release":
+            fields["release"] = True
+        elif token.startswith("porosity="):
+            fields["porosity"] = float(token.split("=", 1)[1])
+        else:
+            fields["stress"] = float(token)
+    return Lever(model, float(gap), **fields)
 
 
-def name(lever_: tuple[str, float, float | None]) -> str:
-    model, gap, stress = lever_
-    return f"{model}:{gap}" + (f":{stress:g}MPa" if stress is not None else "")
+def name(lv: Lever) -> str:
+    return (f"{lv.model}:{lv.gap}" + (f":{lv.stress:g}MPa" if lv.stress is not None else "")
+            + (":release" if lv.release else "") + (f":porosity={lv.porosity:g}" if lv.porosity else ""))
 
 
 def main() -> None:
@@ -84,7 +115,7 @@ def main() -> None:
     args = parser.parse_args()
     levers = [lever(t) for t in args.levers.split(",")]
     seeds = range(1, args.seeds + 1)
-    stresses = sorted({stress for _, _, stress in levers}, key=lambda x: (x is not None, x or 0))
+    stresses = sorted({lv.stress for lv in levers}, key=lambda x: (x is not None, x or 0))
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.workdir or tmp)
 
@@ -99,16 +130,15 @@ def main() -> None:
                     specs[(h, s, stress)] = spec if stress is None else replace(
                         spec, compaction_stress_MPa=stress)
                     prepare_specimen(specs[(h, s, stress)], specimen_dir(h, s, stress))
-        runs = {(lv, h, s): RunSpec(specimen=specs[(h, s, lv[2])], options=ModelOptions(
-                    bond_model=lv[0], bond_gap_factor=lv[1]), loading=LoadingSpec(test="uct", vtk_every=0))
+        runs = {(lv, h, s): RunSpec(specimen=specs[(h, s, lv.stress)], options=lv.options(),
+                                    loading=LoadingSpec(test="uct", vtk_every=0))
                 for h in args.H for s in seeds for lv in levers}
 
         def one(key):
             lv, h, s = key
-            model, gap, stress = lv
-            out = root / (f"uct-{model}-{gap}-H{h}-{s}" + (f"-{stress:g}MPa" if stress is not None else ""))
+            out = root / f"uct-{name(lv).replace(':', '-')}-H{h}-{s}"
             if not (out / "result.json").exists():
-                runner.run(runs[key], out, specimen_dir=specimen_dir(h, s, stress))
+                runner.run(runs[key], out, specimen_dir=specimen_dir(h, s, lv.stress))
             print(f"done {name(lv)} H {h} seed {s}", flush=True)
             return key, measure(out)
 

@@ -3,10 +3,13 @@ specimens. YADE's law checks each bond every step against strengths the deck ref
 bond's moment and overlap every N steps (templates/yade/base.py.j2, update_parallel_bonds); this
 runs the same parallel-bond UCTs at several N and reports, per N over the seeds, the peak and the
 moduli against the smallest N (the reference) and the loading's wall seconds per 1,000 steps
-against the cohesive bond's on the same specimens (the cost ratio of the bond model).
+against the cohesive bond's on the same specimens (the cost ratio of the bond model). With
+--release (and --genesis-porosity P) the parallel-bond runs release their contacts at bonding
+(and are compressed to porosity P first): a released bond yields instead of breaking until the
+update that breaks it, a second lag this measures.
 
     .venv/bin/python bench/pbond_update_interval.py [--profile quick] [-H 0.7] [--seeds 2]
-        [--intervals 5,25,100] [--workdir DIR] [--out FILE]
+        [--intervals 5,25,100] [--release] [--genesis-porosity P] [--workdir DIR] [--out FILE]
 """
 from __future__ import annotations
 
@@ -38,6 +41,10 @@ def main() -> None:
     parser.add_argument("-H", type=float, default=0.7)
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--intervals", default="5,25,100")
+    parser.add_argument("--release", action="store_true", help="contact_release in the "
+                        "parallel-bond runs")
+    parser.add_argument("--genesis-porosity", type=float, default=0.0,
+                        help="genesis_porosity of the parallel-bond runs (0: as compacted)")
     parser.add_argument("--workdir", default=None, help="keep the runs here (a rerun reuses them)")
     parser.add_argument("--out", default=None, help="JSON record (default: print only)")
     args = parser.parse_args()
@@ -49,9 +56,15 @@ def main() -> None:
         for s, spec in specs.items():
             prepare_specimen(spec, root / f"specimen-H{args.H}-{s}")
 
+        parallel = ModelOptions(bond_model="parallel", contact_release=args.release,
+                                genesis_porosity=args.genesis_porosity)
+        variant = ("-release" if args.release else "") + (
+            f"-porosity{args.genesis_porosity:g}" if args.genesis_porosity else "")
+
         def uct(model: str, seed: int, out: Path) -> Path:
+            options = parallel if model == "parallel" else ModelOptions(bond_model=model)
             if not (out / "result.json").exists():
-                runner.run(RunSpec(specimen=specs[seed], options=ModelOptions(bond_model=model),
+                runner.run(RunSpec(specimen=specs[seed], options=options,
                                    loading=LoadingSpec(test="uct", vtk_every=0)),
                            out, specimen_dir=root / f"specimen-H{args.H}-{seed}")
             return out
@@ -59,7 +72,7 @@ def main() -> None:
         rows: dict = {}
         for n in intervals:   # the interval is a deck control: one value per batch of runs
             yade.CONTROLS["pbond_update_interval"] = n
-            jobs = [("parallel", s, root / f"uct-parallel-N{n}-H{args.H}-{s}") for s in seeds]
+            jobs = [("parallel", s, root / f"uct-parallel{variant}-N{n}-H{args.H}-{s}") for s in seeds]
             if n == intervals[0]:
                 jobs += [("cohesive", s, root / f"uct-cohesive-H{args.H}-{s}") for s in seeds]
             with ThreadPoolExecutor(max_workers=2) as pool:   # the two models alternate on the cores
@@ -70,6 +83,7 @@ def main() -> None:
                     print(f"done {model} N {n} seed {s}", flush=True)
     ref = intervals[0]
     record = {"profile": args.profile, "H": args.H, "seeds": args.seeds, "intervals": intervals,
+              "contact_release": args.release, "genesis_porosity": args.genesis_porosity,
               "per_run": {f"{m}:N{n}:seed{s}": r for (m, n, s), r in rows.items()}, "summary": {}}
     cohesive_cost = np.mean([rows[("cohesive", 0, s)]["loading_s_per_1000_steps"] for s in seeds])
     for n in intervals:

@@ -55,7 +55,8 @@ def stand_in(spec) -> dict[str, float]:
     point = spec.state_point()
     point.pop("deck_digest")
     point.pop("packer_digest", None)
-    for key in ("bond_model", "bond_moment_factor", "bond_radius_multiplier"):
+    for key in ("bond_model", "bond_moment_factor", "bond_radius_multiplier", "contact_release",
+                "genesis_porosity"):
         point["options"].pop(key)
     chaos = CHAOS * np.random.default_rng(int(state_hash(point), 16) % 2**32).standard_normal(2)
     return {"peak_MPa": (1.0 if t == "uct" else 0.12 if t == "tension" else 2.4)

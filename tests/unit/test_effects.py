@@ -160,11 +160,21 @@ def test_the_json_listing_and_the_table_carry_the_physical_range_and_its_source(
     ("porosity_slope_per_H", 0.3, "[-0.2, 0.2] per unit H"),
     ("platen_friction_deg", 90, "[0, 89] deg"),
     ("fine_stiffness_factor", "2", "[0.01, 100]"),
+    ("genesis_porosity", 0.01, "0 (the packing as compacted) or a number in [0.03, 0.3]"),
+    ("genesis_porosity", 0.35, "[0.03, 0.3]"),
+    ("contact_release", 1, "true or false"),
 ])
 def test_options_out_of_range_are_refused_with_the_allowed_range(key, value, allowed):
     with pytest.raises(InputError) as err:
         ModelOptions(**{key: value})
     assert err.value.field == key and allowed in err.value.allowed
+
+
+def test_contact_release_is_refused_without_the_parallel_bond_whose_contact_it_releases():
+    with pytest.raises(InputError) as err:
+        ModelOptions(contact_release=True)
+    assert err.value.field == "contact_release" and "bond_model = 'cohesive'" in err.value.allowed
+    assert ModelOptions(bond_model="parallel", contact_release=True).contact_release
 
 
 def test_a_campaign_file_names_the_options_key_it_refuses(tmp_path):

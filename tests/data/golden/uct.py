@@ -32,6 +32,7 @@ P = {
     'consolidation_max_steps': 60000,
     'contact_kn_over_ks': 1.2,
     'contact_modulus_Pa': 75000000.0,
+    'contact_release': False,
     'density_kg_m3': 2500.0,
     'density_scaling': 1.0,
     'fast_rate_factor': 1.0,
@@ -40,6 +41,7 @@ P = {
     'fine_stiffness_factor': 1.0,
     'friction_rad': 0.5235987755982988,
     'gauge_fraction': 0.5,
+    'genesis_porosity': 0.0,
     'grip_height_m': 0.0027,
     'ks_over_kn': 0.8333333333333334,
     'local_damping': 0.7,
@@ -204,53 +206,76 @@ def disc_ids():
 # 'parallel', on YADE's cohesive contact. A bond of radius Rb = lambda min(R1, R2), area
 # A = 2 Rb t and inertia I = 2 Rb^3 t / 3 acts in parallel with the linear contact:
 #     bond:    F_b = kn_b (u - u0), dF_bs = -ks_b du_s, M = -(kn_b / A) I theta   (elastic)
-#     contact: F_c = kn_c u while the discs overlap (u > 0), nothing in tension
+#     contact: F_c = kn_c (u - ur) while u > ur, nothing in tension
 # and breaks when sigma = -F_b / A + beta |M| Rb / I reaches its tensile strength, or when
-# |F_bs| / A reaches c + (F_b / A) tan(phi). YADE's CohFrictPhys has one spring per direction
-# and checks -F > normalAdhesion and |F_s| > shearAdhesion + F tan every step: the deck sets
-# those so that they are PFC's criteria, with the moment and the contact's overlap read every
-# pbond_update_interval steps (the only lag: docs/parallel-bond.md measures its error). A
-# tensile break erases the interaction (a new contact forms if the discs still overlap); after a
-# shear break the update strips the bond's stiffness, shear share and moment, leaving the contact.
-KN_C, KS_C, KN_B, KS_B, UN0, AREA, INERTIA, RADIUS, TENSILE, COHESION, TOUCHING = range(11)
-pbonds = {}   # (id1, id2) -> the bond's record (indices above), intact parallel bonds only
+# |F_bs| / A reaches c + (F_b / A) tan(phi). The contact's reference overlap ur is 0 (PFC's
+# reference gap of zero: the contact keeps the force the genesis locked in), or with
+# contact_release the overlap at bonding (PFC's reference gap set to it: no force is locked in).
+# YADE's CohFrictPhys has one spring per direction and checks -F > normalAdhesion and
+# |F_s| > shearAdhesion + F tan every step: the deck sets those so that they are PFC's criteria,
+# with the moment and the contact's overlap read every pbond_update_interval steps (the only lag:
+# docs/parallel-bond.md measures its error). A tensile break erases the interaction (a new
+# contact forms if the discs still overlap); after a shear break the update strips the bond's
+# stiffness, shear share and moment, leaving the contact. A released bond must not be erased:
+# its discs still overlap by about ur, and YADE's new contact would push them apart with
+# kn_c ur at once. So YADE yields it instead of breaking it (fragile off), and the update that
+# finds it yielded breaks it and leaves its contact, which keeps ur and is erased only once the
+# discs part (PFC's no-tension linear contact, incremental: unpMax 0).
+KN_C, KS_C, KN_B, KS_B, UN0, AREA, INERTIA, RADIUS, TENSILE, COHESION, TOUCHING, UR = range(12)
+pbonds = {}        # (id1, id2) -> the bond's record (indices above), intact parallel bonds only
+pbond_breaks = {}  # (id1, id2) -> 'tensile' or 'shear': released bonds the update broke
 
 
-def parallel_bond(i, kn_contact, ks_contact, kn_bond, ks_bond, area, inertia, radius, tensile,
-                  cohesion):
-    """Install a parallel bond on interaction i, stress-free at the current overlap, and return
-    its record. Its bending acts from the rotations at bonding (YADE's initRotations)."""
-    rec = [kn_contact, ks_contact, kn_bond, ks_bond, i.geom.penetrationDepth, area, inertia,
-           radius, tensile, cohesion, None]
-    i.phys.momentRotationLaw, i.phys.fragile, i.phys.cohesionBroken = True, True, False
-    i.phys.kr, i.phys.ktw = kn_bond / area * inertia, 0.0
+def install_parallel_bond(i, r1, r2, stiffness_factor, tensile, cohesion):
+    """Install a parallel bond on interaction i between discs of radii r1 and r2, stress-free at
+    the current overlap, and return its record: its geometry and the stiffness of bond and
+    contact from P (the per-unit-area form 2 min(R) t / (R1 + R2), times stiffness_factor). Its
+    bending acts from the rotations at bonding (YADE's initRotations)."""
+    radius = P['bond_radius_multiplier'] * min(r1, r2)
+    area = 2.0 * radius * THICKNESS
+    shape = stiffness_factor * 2.0 * min(r1, r2) * THICKNESS / (r1 + r2)
+    kn_contact = P['contact_modulus_Pa'] * shape
+    kn_bond = P['bond_modulus_Pa'] * shape * P['bond_radius_multiplier']
+    u0 = i.geom.penetrationDepth
+    rec = [kn_contact, kn_contact / P['contact_kn_over_ks'], kn_bond, kn_bond / P['bond_kn_over_ks'],
+           u0, area, 2.0 * radius ** 3 * THICKNESS / 3.0, radius, tensile, cohesion, None,
+           max(u0, 0.0) if P['contact_release'] else 0.0]
+    i.phys.momentRotationLaw, i.phys.cohesionBroken = True, False
+    i.phys.fragile = rec[UR] == 0   # a released bond yields; the update breaks it
+    i.phys.kr, i.phys.ktw = kn_bond / area * rec[INERTIA], 0.0
     i.phys.maxRollPl = -1.0   # the bond bends elastically until it breaks
     i.phys.moment_bending = Vector3(0, 0, 0)
     refresh_parallel_bond(i, i.phys, rec)
     return rec
 
 
+def bond_unp(rec):
+    """The plastic offset of YADE's one spring: F = kn_b (u - u0) + kn_c (u - ur) with the
+    contact, kn_b (u - u0) without it."""
+    contact = rec[KN_C] * rec[UR] if rec[TOUCHING] else 0.0
+    return (rec[KN_B] * rec[UN0] + contact) / (rec[KN_B] + (rec[KN_C] if rec[TOUCHING] else 0.0))
+
+
 def set_bond_regime(phys, rec, touching):
-    """The springs for whether the discs overlap: F = kn_b (u - u0) + kn_c u with the contact,
-    kn_b (u - u0) without it (PFC's linear contact carries no tension); and the friction term of
-    the shear check, scaled by the whole shear stiffness over the bond's."""
+    """The springs for whether the contact acts (PFC's linear contact carries no tension); and
+    the friction term of the shear check, scaled by the whole shear stiffness over the bond's."""
     if rec[TOUCHING] and not touching:
         phys.shearForce = phys.shearForce * (rec[KS_B] / phys.ks)   # the contact's share goes
+    rec[TOUCHING] = touching
     phys.kn = rec[KN_B] + (rec[KN_C] if touching else 0.0)
     phys.ks = rec[KS_B] + (rec[KS_C] if touching else 0.0)
-    phys.unp = rec[KN_B] * rec[UN0] / phys.kn
+    phys.unp = bond_unp(rec)
     phys.tangensOfFrictionAngle = phys.ks / rec[KS_B] * math.tan(P['friction_rad'])
-    rec[TOUCHING] = touching
 
 
 def refresh_parallel_bond(i, phys, rec):
     """Set the strengths YADE's law checks every step to PFC's criteria at the current moment and
     overlap: -F > A (sigma_c - beta |M| Rb / I) - F_c, and |F_s| > (ks / ks_b)(A c + F_b tan)."""
     un = i.geom.penetrationDepth
-    touching = un > 0
+    touching = un > rec[UR]
     if touching is not rec[TOUCHING]:
         set_bond_regime(phys, rec, touching)
-    contact = rec[KN_C] * un if touching else 0.0
+    contact = rec[KN_C] * (un - rec[UR]) if touching else 0.0
     area = rec[AREA]
     phys.normalAdhesion = (area * rec[TENSILE] - contact - P['bond_moment_factor'] * area
                            * rec[RADIUS] / rec[INERTIA] * phys.moment_bending.norm())
@@ -258,23 +283,40 @@ def refresh_parallel_bond(i, phys, rec):
                           - contact * phys.tangensOfFrictionAngle)
 
 
+def yielded(i, phys, rec):
+    """How a released bond failed since the last update, or None: YADE moved its spring's offset
+    (tension beyond normalAdhesion) or holds its shear force at the cap."""
+    if phys.unp != bond_unp(rec):
+        return 'tensile'
+    # the normal force as YADE's law took it this step (its normalForce reads 0 in tension)
+    normal = phys.kn * (i.geom.penetrationDepth - phys.unp)
+    cap = max(0.0, phys.shearAdhesion + normal * phys.tangensOfFrictionAngle)
+    return 'shear' if phys.shearForce.norm() >= cap * (1.0 - 1e-9) else None
+
+
 def strip_parallel_bond(i, rec):
-    """A bond broken in shear leaves the linear contact alone: its stiffness, its share of the
-    shear force, no moment and no strength (YADE's law already zeroed the adhesions)."""
-    i.phys.shearForce = i.phys.shearForce * (rec[KS_C] / i.phys.ks)
-    i.phys.kn, i.phys.ks, i.phys.unp = rec[KN_C], rec[KS_C], 0.0
-    i.phys.tangensOfFrictionAngle = math.tan(P['friction_rad'])
-    i.phys.moment_bending = Vector3(0, 0, 0)
+    """A broken bond leaves the linear contact alone: its stiffness, its share of the shear force,
+    no moment and no strength (YADE's law already zeroed the adhesions of a fragile bond). A
+    released contact keeps its reference overlap and carries no tension (it yields, and is erased
+    once the discs part)."""
+    phys = i.phys
+    phys.shearForce = phys.shearForce * (rec[KS_C] / phys.ks)
+    phys.kn, phys.ks, phys.unp = rec[KN_C], rec[KS_C], rec[UR]
+    phys.tangensOfFrictionAngle = math.tan(P['friction_rad'])
+    phys.moment_bending = Vector3(0, 0, 0)
+    if rec[UR] > 0:
+        phys.normalAdhesion, phys.shearAdhesion, phys.cohesionBroken = 0.0, 0.0, True
+        phys.unpMax = 0.0
     if P['rolling_resistance']:   # back to the rolling resistance of an unbonded contact
-        i.phys.kr = P['rolling_stiffness'] * i.phys.ks * i.geom.refR1 * i.geom.refR2
-        i.phys.maxRollPl = P['rolling_strength'] * min(i.geom.refR1, i.geom.refR2)
+        phys.kr = P['rolling_stiffness'] * phys.ks * i.geom.refR1 * i.geom.refR2
+        phys.maxRollPl = P['rolling_strength'] * min(i.geom.refR1, i.geom.refR2)
     else:
-        i.phys.kr, i.phys.momentRotationLaw = 0.0, False
+        phys.kr, phys.momentRotationLaw = 0.0, False
 
 
 def update_parallel_bonds():
-    """Every pbond_update_interval steps: refresh each intact bond, strip the ones broken in shear
-    and forget the ones gone (broken in tension)."""
+    """Every pbond_update_interval steps: break the released bonds that yielded, refresh each
+    intact bond, strip the ones broken in shear and forget the ones gone (broken in tension)."""
     interactions = O.interactions
     for key, rec in list(pbonds.items()):
         try:
@@ -285,20 +327,27 @@ def update_parallel_bonds():
             del pbonds[key]
             continue
         phys = i.phys
-        if phys.cohesionBroken:
+        mode = yielded(i, phys, rec) if rec[UR] > 0 else None
+        if mode is not None:
+            pbond_breaks[key] = mode
+        if mode is not None or phys.cohesionBroken:
             strip_parallel_bond(i, pbonds.pop(key))
         else:
             refresh_parallel_bond(i, phys, rec)
 
 
 def parallel_bond_state():
-    """The intact bonds' records as JSON can keep them (a checkpoint's part)."""
-    return [[key[0], key[1]] + rec for key, rec in sorted(pbonds.items())]
+    """The intact bonds' records and the released bonds' breaks as JSON can keep them (a
+    checkpoint's part)."""
+    return {'bonds': [[key[0], key[1]] + rec for key, rec in sorted(pbonds.items())],
+            'breaks': [[key[0], key[1], mode] for key, mode in sorted(pbond_breaks.items())]}
 
 
-def restore_parallel_bonds(rows):
+def restore_parallel_bonds(state):
     pbonds.clear()
-    pbonds.update({(row[0], row[1]): row[2:] for row in rows})
+    pbonds.update({(row[0], row[1]): row[2:] for row in state['bonds']})
+    pbond_breaks.clear()
+    pbond_breaks.update({(row[0], row[1]): row[2] for row in state['breaks']})
 
 
 # Load the compacted specimen, bond it, load it quasi-statically and record what the paper reports.
@@ -401,7 +450,8 @@ def scan_bonds(axial_strain):
         if i.isReal and is_disc_pair(i):
             state[(min(i.id1, i.id2), max(i.id1, i.id2))] = i.phys.cohesionBroken
     for key in sorted(k for k in intact if state.get(k, True)):
-        mode = 'tensile' if key not in state else 'shear'
+        # a released parallel bond's contact stays: the update that broke it says how
+        mode = pbond_breaks.get(key) or ('tensile' if key not in state else 'shear')
         intact.discard(key)
         p1, p2 = O.bodies[key[0]].state.pos, O.bodies[key[1]].state.pos
         r1, r2 = O.bodies[key[0]].shape.radius, O.bodies[key[1]].shape.radius
@@ -542,7 +592,8 @@ def set_density_scaling(dt, target_dt, previous_dt):
 # The deck's state: what a resume needs besides the simulation itself (sets as lists, dicts
 # keyed by disc id as pairs: JSON keeps neither).
 STATE = ['X_LO', 'X_HI', 'Y_LO', 'Y_HI', 'W0', 'H0', 'X_MID', 'Y_MID', 'walls', 'first_disc',
-         'n_discs', 'R_MIN', 'intact', 'n_bonds_initial', 'bond_rows', 'particle_rows',
+         'n_discs', 'R_MIN', 'intact', 'n_bonds_initial', 'porosity_at_bonding',
+         'released_contacts', 'bond_rows', 'particle_rows',
          'mean_diameter', 'left_side', 'right_side', 'side_gap0', 'snapshots', 'snapshot_strain',
          'pending_levels', 'vtk_taken', 'vtk_state', 'vtk_next', 'ref', 'gauge_ref', 'curve',
          'breaks', 'peak_load', 'peak_rows', 'peak_rows_load', 'stop_reason', 'records',
@@ -593,19 +644,23 @@ if os.path.exists(CHECKPOINT):
 else:
     
     packing = read_csv(P['packing_csv'])
-    # density_by_H: the mix sets in a mould that holds it porosity_change away from the compacted
-    # packing's porosity: the packing is compressed or expanded affinely to that porosity before
-    # bonding, and the bonds take the new overlaps (or gaps) stress-free.
+    # The genesis porosity (genesis_porosity) and density_by_H: the mix sets in a mould that holds it
+    # at genesis_porosity (or the compacted packing's porosity), moved by porosity_change: the
+    # packing is compressed or expanded affinely to it before bonding, and the bonds take the new
+    # overlaps (or gaps) stress-free (with contact_release the contacts too).
+    target_porosity = P['genesis_porosity'] or None
     if P['porosity_change'] != 0:
-        target_porosity = box_porosity(packing) + P['porosity_change']
+        target_porosity = (target_porosity or box_porosity(packing)) + P['porosity_change']
+    if target_porosity is not None:
         if not 0.01 <= target_porosity <= 0.6:
-            raise ValueError('porosity_slope_per_H moves the porosity to %g, outside [0.01, 0.6]'
-                             % target_porosity)
+            raise ValueError('genesis_porosity and porosity_slope_per_H move the porosity to %g, '
+                             'outside [0.01, 0.6]' % target_porosity)
         lo, hi = 0.5, 1.5   # the porosity rises with beta: bisect
         for _ in range(60):
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if box_porosity(scaled(packing, mid)) < target_porosity else (lo, mid)
         packing = scaled(packing, 0.5 * (lo + hi))
+    porosity_at_bonding = box_porosity(packing)
     # Platens and walls start at the discs' extent, so loading starts from a stress-free specimen.
     X_LO = min(float(row['x_m']) - float(row['r_m']) for row in packing)
     X_HI = max(float(row['x_m']) + float(row['r_m']) for row in packing)
@@ -667,21 +722,17 @@ else:
         key = (min(i.id1, i.id2), max(i.id1, i.id2))
         r1, r2 = O.bodies[i.id1].shape.radius, O.bodies[i.id2].shape.radius
         fa, fb = class_factor[disc_class[i.id1]], class_factor[disc_class[i.id2]]
-        shape = (2.0 * fa * fb / (fa + fb)) * 2.0 * min(r1, r2) * THICKNESS / (r1 + r2)
         factor = P['binder_dilution_factor'] * strength_factor[key]
         if FINE in (disc_class[i.id1], disc_class[i.id2]):
             factor *= P['fine_bond_strength_factor']
         tensile, cohesion = P['bond_tensile_Pa'] * factor, P['bond_cohesion_Pa'] * factor
         if P['bond_model'] == 'parallel':
-            # PFC's parallel bond: its own area 2 Rb t and stiffness E_b / (R1 + R2) per unit area,
-            # beside the linear contact of modulus E_c (the contact's form is shape * E_c)
-            radius = P['bond_radius_multiplier'] * min(r1, r2)
-            area = 2.0 * radius * THICKNESS
-            kn_contact, kn_bond = P['contact_modulus_Pa'] * shape, P['bond_modulus_Pa'] * shape * P['bond_radius_multiplier']
-            pbonds[key] = parallel_bond(i, kn_contact, kn_contact / P['contact_kn_over_ks'], kn_bond,
-                                        kn_bond / P['bond_kn_over_ks'], area,
-                                        2.0 * radius ** 3 * THICKNESS / 3.0, radius, tensile, cohesion)
+            # PFC's parallel bond beside the linear contact, its own area 2 Rb t and stiffness
+            # E_b / (R1 + R2) per unit area (docs/parallel-bond.md)
+            pbonds[key] = install_parallel_bond(i, r1, r2, 2.0 * fa * fb / (fa + fb), tensile, cohesion)
+            area = pbonds[key][AREA]
         else:
+            shape = (2.0 * fa * fb / (fa + fb)) * 2.0 * min(r1, r2) * THICKNESS / (r1 + r2)
             i.phys.kn = (P['contact_modulus_Pa'] + P['bond_modulus_Pa']) * shape
             i.phys.ks = (P['contact_modulus_Pa'] / P['contact_kn_over_ks']
                          + P['bond_modulus_Pa'] / P['bond_kn_over_ks']) * shape
@@ -696,10 +747,11 @@ else:
         bond_rows.append((key[0], key[1], area, tensile, cohesion))
     bond_rows.sort()
     n_bonds_initial = len(intact)
+    released_contacts = sum(1 for rec in pbonds.values() if rec[UR] > 0)
     if P['bond_model'] == 'parallel':
         O.engines = O.engines + [PyRunner(command='update_parallel_bonds()', label='pbond_runner',
                                           iterPeriod=P['pbond_update_interval'])]
-    if P['porosity_change'] != 0:
+    if target_porosity is not None:
         # The mould's overlaps pushed during the bonding step: start at rest. An expanded packing had
         # no contact for the time stepper to size the timestep by, so size it by the bonds (each
         # disc's mass over the sum of its bonds' normal stiffness) until the stepper's next update.
@@ -813,7 +865,9 @@ for label, rows in snapshots.items():
 write_vtk_raw()
 with open('summary.json', 'w') as f:
     json.dump({'steps': O.iter, 'timestep_s': O.dt, 'stop_reason': stop_reason,
-               'n_bonds_initial': n_bonds_initial, 'engine': 'yade', 'engine_version': version,
+               'n_bonds_initial': n_bonds_initial, 'porosity_at_bonding': porosity_at_bonding,
+               'released_contacts': released_contacts,
+               'engine': 'yade', 'engine_version': version,
                'width_m': W0, 'height_m': H0, 'gauge_discs': len(gauge_ref),
                'snapshots': sorted(snapshots), 'snapshot_strain': snapshot_strain,
                'effects': effect_record(),
