@@ -8,6 +8,9 @@ the disk both took, with whether their result files are equal.
     .venv/bin/python bench/soak_long.py diagnose [--rounds 10] [--kills 1] [--disk] [--seed S]
     .venv/bin/python bench/soak_long.py calibrate [--rounds 3] [--kills 2]
 
+With --root DIR a rerun reuses DIR's uninterrupted run; --first-round K numbers the rounds from
+K (each round's directory is new), so a soak taken in parts adds rounds to the same comparison.
+
 The diagnosis is tests/soak.py's `diagnosis_setting` (tiny uniaxial tests at three H, two seeds,
 one effect); the calibration is the twin of tests/engine/test_calibration_runs.py (tiny, H = 0.3,
 two seeds, the bond modulus and tensile strength, 5% tolerance, at most 6 evaluations). A kill
@@ -64,6 +67,8 @@ def main() -> None:
     parser.add_argument("--kills", type=int, default=1, help="kills per round")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--root", default=None, help="working directory (default: a new one)")
+    parser.add_argument("--first-round", type=int, default=1,
+                        help="number of the first round (a soak continued in DIR)")
     parser.add_argument("--disk", action="store_true", help="also run it uninterrupted with "
                         "--keep-runs all and compare the disk and the result")
     args = parser.parse_args()
@@ -74,7 +79,12 @@ def main() -> None:
     argv = (soak.diagnosis_setting if args.command == "diagnose" else calibration_setting)(root)
     result = RESULT[args.command]
     clean = root / "clean"
+    # the kills land within the uninterrupted run's duration: kept, since a rerun only resumes it
+    took_file = root / "uninterrupted_s.txt"
     took = timed([*argv, "--out", str(clean)])
+    if took_file.exists():
+        took = float(took_file.read_text())
+    took_file.write_text(f"{took}\n")
     print(f"{args.command}: seed {seed}, in {root}; uninterrupted: {took:.0f} s, runs "
           f"{disk_bytes(clean / 'runs') / 1e6:.1f} MB, in all {disk_bytes(clean) / 1e6:.1f} MB",
           flush=True)
@@ -89,8 +99,12 @@ def main() -> None:
               f"{'equal' if not soak.differing_keys(clean / result, every / result) else 'DIFFERS'}",
               flush=True)
     equal = 0
-    for r in range(args.rounds):
+    for _ in range((args.first_round - 1) * args.kills):   # the earlier rounds' draws
+        rng.uniform(0.0, took)
+    for r in range(args.first_round - 1, args.first_round - 1 + args.rounds):
         out = root / f"killed-{r}"
+        if out.exists():
+            raise SystemExit(f"{out} exists: start at a later --first-round")
         delays = [rng.uniform(0.0, took) for _ in range(args.kills)]
         landed, final = soak.killed_and_rerun([*argv, "--out", str(out)], out, delays)
         differs = (soak.differing_keys(clean / result, out / result) if (out / result).is_file()
