@@ -19,6 +19,7 @@ def _tiny(h: float, loading: LoadingSpec) -> RunSpec:
     return RunSpec(specimen=specimen.profile("tiny").specimen(h, seed=1), loading=loading)
 
 
+RELEASED_POROSITY = 0.13
 RUNS = {
     "uct": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct")),
     "uct_again": RunSpec(specimen=SPEC, loading=LoadingSpec(test="uct")),
@@ -40,6 +41,10 @@ RUNS = {
     # PFC's parallel bond on the same specimen
     "uct_parallel": RunSpec(specimen=SPEC, options=ModelOptions(bond_model="parallel"),
                             loading=LoadingSpec(test="uct")),
+    # the same packing compressed to porosity 0.13 (it jams at about 0.17), its contacts released
+    "uct_released": RunSpec(specimen=SPEC, options=ModelOptions(
+        bond_model="parallel", contact_release=True, genesis_porosity=RELEASED_POROSITY),
+        loading=LoadingSpec(test="uct")),
 }
 
 

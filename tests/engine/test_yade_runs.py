@@ -13,13 +13,14 @@ import pandas as pd
 import pytest
 
 from rfca import outputs, report, runner, specimen
+from rfca.analysis import contacts
 from rfca.engines import yade
 from rfca.runspec import RunSpec
 from rfca.stages import launch
 from rfca.stages.specimen import prepare_specimen
 from rfca.workspace import read_status
 from tests.conftest import requires_yade
-from tests.engine.conftest import RUNS, SPEC
+from tests.engine.conftest import RELEASED_POROSITY, RUNS, SPEC
 
 pytestmark = [pytest.mark.engine, requires_yade]
 
@@ -32,7 +33,8 @@ def load(run_dir: Path, test: str):
 
 
 @pytest.mark.parametrize("name, test", [("uct", "uct"), ("triaxial", "triaxial"),
-                                        ("tension", "tension"), ("uct_parallel", "uct")])
+                                        ("tension", "tension"), ("uct_parallel", "uct"),
+                                        ("uct_released", "uct")])
 def test_curve_rises_peaks_and_softens(runs, name, test):
     curve, result, strain, stress = load(runs[name], test)
     i_peak = int(np.argmax(stress))
@@ -289,13 +291,32 @@ def test_the_fast_start_lasts_until_its_share_of_the_bonds_has_broken(runs):
     assert switch["uct_fast_late_switch"] > switch["uct_fast"]
 
 
+def test_a_released_densified_specimen_is_bonded_at_its_genesis_porosity_with_nothing_locked_in(runs):
+    """genesis_porosity compresses the packing before bonding; contact_release leaves its
+    contacts stress-free, where the same packing bonded as compacted keeps its seating stress."""
+    summary = json.loads((runs["uct_released"] / "summary.json").read_text())
+    assert summary["porosity_at_bonding"] == pytest.approx(RELEASED_POROSITY, abs=1e-4)
+    assert 0 < summary["released_contacts"] <= summary["n_bonds_initial"]
+    locked = json.loads((runs["uct_parallel"] / "summary.json").read_text())
+    assert locked["porosity_at_bonding"] > RELEASED_POROSITY + 0.02 and locked["released_contacts"] == 0
+
+    def locked_in_MPa(run: str, s: dict) -> float:
+        bonded = pd.read_csv(runs[run] / "contacts_bonded.csv")
+        return contacts.mean_contact_stress_MPa(bonded, s["width_m"] * s["height_m"] * 1e6,
+                                                RUNS[run].material.thickness_mm)
+
+    seating_MPa = SPEC.compaction_stress_MPa / 10
+    assert abs(locked_in_MPa("uct_released", summary)) < 0.01 * seating_MPa
+    assert locked_in_MPa("uct_parallel", locked) > 0.3 * seating_MPa
+
+
 def test_a_run_is_drawn_with_its_curve_and_its_cracks(runs):
     paths = report.run_figures(runs["uct_fast"])
     assert [p.name for p in paths] == ["curve.png", "cracks.png"]
     assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
 
 
-@pytest.mark.parametrize("name", ["uct", "uct_parallel"])   # the parallel bonds' records too
+@pytest.mark.parametrize("name", ["uct", "uct_released"])   # the parallel bonds' records too
 def test_an_interrupted_test_resumes_from_its_last_checkpoint_to_the_same_bytes(runs, tmp_path,
                                                                                 monkeypatch, name):
     monkeypatch.setattr(launch, "PROGRESS_POLL_S", 0.05)

@@ -437,7 +437,11 @@ def contact_rows():
             continue
         key = (min(i.id1, i.id2), max(i.id1, i.id2))
         cp = i.geom.contactPoint
-        fn = i.phys.normalForce.dot(i.geom.normal)   # > 0 compression, < 0 bond in tension
+        # > 0 compression, < 0 bond in tension: YADE's kn (u - unp), from the springs as they are
+        # now (right after bonding too, before any step), no tension without a bond
+        fn = i.phys.kn * (i.geom.penetrationDepth - i.phys.unp)
+        if key not in intact:
+            fn = max(fn, 0.0)
         rows.append((key[0], key[1], O.bodies[key[0]].shape.radius, O.bodies[key[1]].shape.radius,
                      cp[0], cp[1], fn, int(key in intact)))
     return rows
