@@ -113,6 +113,10 @@ def result_record(out: EngineOutputs, curve: pd.DataFrame, contacts: dict[str, p
     n = len(particles)
     area = math.pi * float(np.sum(particles["r_m"] ** 2))
     width, height = out.summary["width_m"], out.summary["height_m"]
+    # analysis.contacts builds on this module's contact types: imported here, not at the top
+    from .analysis.contacts import floaters, mean_contact_stress_MPa
+    bonded = contacts["bonded"]
+    at_half = contacts.get("s0.5MPa")   # the paper counts its contacts at 0.5 MPa (section 4.4.2)
     return {
         "status": "done",
         "test": test,
@@ -139,7 +143,14 @@ def result_record(out: EngineOutputs, curve: pd.DataFrame, contacts: dict[str, p
         "n_bonds_broken": int(len(cracks)),
         "n_bonds_broken_tensile": int((cracks["mode"] == "tensile").sum()),
         "n_bonds_broken_shear": int((cracks["mode"] == "shear").sum()),
-        "coordination_number": coordination_number(contacts["bonded"], n),
+        "coordination_number": coordination_number(bonded, n),
+        "coordination_number_at_0.5MPa": None if at_half is None else coordination_number(at_half, n),
+        # the genesis, read at bonding: PFC's floaters (fewer than 3 loaded contacts) and the
+        # stress the contacts hold (what the genesis locks in)
+        "floater_share_at_bonding": floaters(bonded, n) / n,
+        "locked_in_stress_MPa": mean_contact_stress_MPa(bonded, width * height * 1e6,
+                                                        out.summary["thickness_m"] * 1e3)
+        if "thickness_m" in out.summary else None,
         # over the loaded part (load >= 10% of peak): near zero stress I = rate d sqrt(rho/p) diverges
         "inertial_number_max": float(curve["inertial_number"][load >= 0.1 * peak_load].max()),
         "unbalanced_force_max": float(curve["unbalanced_force"][load >= 0.1 * peak_load].max()),

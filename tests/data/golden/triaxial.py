@@ -430,6 +430,14 @@ def effect_record():
     return {'wall_friction_deg': friction, 'moment_contacts': moments}
 
 
+def normal_force(i, key):
+    """> 0 compression, < 0 a bond in tension: YADE's kn (u - unp) from the springs as they are
+    now (right after bonding too, before any step has refreshed the interaction's force), no
+    tension without a bond."""
+    fn = i.phys.kn * (i.geom.penetrationDepth - i.phys.unp)
+    return fn if key in intact else max(fn, 0.0)
+
+
 def contact_rows():
     rows = []
     for i in O.interactions:
@@ -437,11 +445,7 @@ def contact_rows():
             continue
         key = (min(i.id1, i.id2), max(i.id1, i.id2))
         cp = i.geom.contactPoint
-        # > 0 compression, < 0 bond in tension: YADE's kn (u - unp), from the springs as they are
-        # now (right after bonding too, before any step), no tension without a bond
-        fn = i.phys.kn * (i.geom.penetrationDepth - i.phys.unp)
-        if key not in intact:
-            fn = max(fn, 0.0)
+        fn = normal_force(i, key)
         rows.append((key[0], key[1], O.bodies[key[0]].shape.radius, O.bodies[key[1]].shape.radius,
                      cp[0], cp[1], fn, int(key in intact)))
     return rows
@@ -585,9 +589,10 @@ def vtk_snapshot(label, axial_strain):
         O.time, axial_strain,
         [(b.id, '%.9g' % b.state.pos[0], '%.9g' % b.state.pos[1], '%.6g' % b.state.vel[0],
           '%.6g' % b.state.vel[1], '%.6g' % b.state.angVel[2]) for b in bodies],
-        [(i.id1, i.id2, '%.6g' % i.phys.normalForce.dot(i.geom.normal),
-          '%.6g' % i.phys.shearForce.norm(), int((min(i.id1, i.id2), max(i.id1, i.id2)) in intact))
-         for i in O.interactions if i.isReal and is_disc_pair(i)])
+        [(i.id1, i.id2, '%.6g' % normal_force(i, key), '%.6g' % i.phys.shearForce.norm(),
+          int(key in intact))
+         for i, key in ((i, (min(i.id1, i.id2), max(i.id1, i.id2))) for i in O.interactions)
+         if i.isReal and is_disc_pair(i)])
 
 
 def vtk_snapshot_if_due(axial_strain):
@@ -918,7 +923,7 @@ with open('summary.json', 'w') as f:
                'n_bonds_initial': n_bonds_initial, 'porosity_at_bonding': porosity_at_bonding,
                'released_contacts': released_contacts,
                'engine': 'yade', 'engine_version': version,
-               'width_m': W0, 'height_m': H0, 'gauge_discs': len(gauge_ref),
+               'width_m': W0, 'height_m': H0, 'thickness_m': THICKNESS, 'gauge_discs': len(gauge_ref),
                'snapshots': sorted(snapshots), 'snapshot_strain': snapshot_strain,
                'effects': effect_record(),
                'density_scaling': P['density_scaling'], 'loading_timestep_s': target_dt,
