@@ -112,9 +112,9 @@ class RunSpec:
 
 # The code besides the templates that decides what an engine computes and what is read back:
 # the specimen fill, the shared renderer, the engine's own module (mapping, controls, readers),
-# the output tables, the curve measures in result.json and the VTK snapshots.
+# the output tables, the curve and genesis measures in result.json and the VTK snapshots.
 DECK_CODE = ("specimen.py", "engines/base.py", "engines/{engine}.py", "outputs.py",
-             "analysis/curves.py", "vtk.py")
+             "analysis/curves.py", "analysis/contacts.py", "vtk.py")
 
 
 @functools.lru_cache(maxsize=None)
