@@ -1,12 +1,12 @@
 """The parallel bond's update interval: its error and its cost, side by side on the same
 specimens. YADE's law checks each bond every step against strengths the deck refreshes from the
-bond's moment and overlap every N steps (templates/yade/base.py.j2, update_parallel_bonds); this
+bond's moment and overlap every N steps (templates/yade/parallel_bond.py.j2, update_parallel_bonds); this
 runs the same parallel-bond UCTs at several N and reports, per N over the seeds, the peak and the
-moduli against the smallest N (the reference) and the loading's wall seconds per 1,000 steps
-against the cohesive bond's on the same specimens (the cost ratio of the bond model). With
---release (and --genesis-porosity P) the parallel-bond runs release their contacts at bonding
-(and are compressed to porosity P first): a released bond yields instead of breaking until the
-update that breaks it, a second lag this measures.
+moduli against the smallest N (the reference), the share of the breaks found tensile, and the
+loading's wall seconds per 1,000 steps against the cohesive bond's on the same specimens (the
+cost ratio of the bond model). With --release (and --genesis-porosity P) the parallel-bond runs
+release their contacts at bonding (and are compressed to porosity P first): a released bond
+yields instead of breaking until the update that breaks it, a second lag this measures.
 
     .venv/bin/python bench/pbond_update_interval.py [--profile quick] [-H 0.7] [--seeds 2]
         [--intervals 5,25,100] [--release] [--genesis-porosity P] [--workdir DIR] [--out FILE]
@@ -79,7 +79,8 @@ def main() -> None:
                 for (model, s, _), out in zip(jobs, pool.map(lambda job: uct(*job), jobs)):
                     result = json.loads((out / "result.json").read_text())
                     rows[(model, n if model == "parallel" else 0, s)] = {
-                        **{q: result[q] for q in QUANTITIES}, "loading_s_per_1000_steps": loading_cost(out)}
+                        **{q: result[q] for q in QUANTITIES}, "loading_s_per_1000_steps": loading_cost(out),
+                        "tensile_break_share": result["n_bonds_broken_tensile"] / max(1, result["n_bonds_broken"])}
                     print(f"done {model} N {n} seed {s}", flush=True)
     ref = intervals[0]
     record = {"profile": args.profile, "H": args.H, "seeds": args.seeds, "intervals": intervals,
@@ -91,6 +92,8 @@ def main() -> None:
                                            for s in seeds) for q in QUANTITIES}
         cost = np.mean([rows[("parallel", n, s)]["loading_s_per_1000_steps"] for s in seeds])
         entry["cost_over_cohesive"] = float(cost / cohesive_cost)
+        entry["tensile_break_share"] = float(np.mean([rows[("parallel", n, s)]["tensile_break_share"]
+                                                      for s in seeds]))
         record["summary"][f"N{n}"] = entry
         print(f"N {n:4d}: " + "  ".join(f"{k} {v:.4f}" for k, v in entry.items()), flush=True)
     if args.out:
