@@ -83,10 +83,8 @@ class ModelOptions:
     bond_model: str = "cohesive"          # BOND_MODELS: YADE's cohesive bond or PFC's parallel bond
     bond_moment_factor: float = 1.0       # parallel bond: beta of sigma = F/A + beta |M| R / I
     bond_radius_multiplier: float = 1.0   # parallel bond: lambda, bond radius = lambda min(R1, R2)
-    contact_release: bool = False         # parallel bond: contacts stress-free at bonding (PFC's
-                                          # reference gap at the overlap): no locked-in force
-    genesis_porosity: float = 0.0         # packing compressed affinely to this porosity before
-                                          # bonding; 0: as compacted
+    contact_release: bool = False         # parallel bond: no force locked in at bonding (PFC's reference gap)
+    genesis_porosity: float = 0.0         # packing compressed to this porosity before bonding; 0: as compacted
     bond_area_law: str = "pfc2d"          # bond area 2 min(R) t (PFC2D) or min(R)^2 (YADE's own)
     rolling_resistance: bool = False      # moment law at contacts (CohFrictMat.momentRotationLaw)
     rolling_stiffness: float = 0.25       # alphaKr: kr = alphaKr * ks * R1 R2
