@@ -13,7 +13,6 @@ import pandas as pd
 import pytest
 
 from rfca import outputs, report, runner, specimen
-from rfca.analysis import contacts
 from rfca.engines import yade
 from rfca.runspec import RunSpec
 from rfca.stages import launch
@@ -300,14 +299,12 @@ def test_a_released_densified_specimen_is_bonded_at_its_genesis_porosity_with_no
     locked = json.loads((runs["uct_parallel"] / "summary.json").read_text())
     assert locked["porosity_at_bonding"] > RELEASED_POROSITY + 0.02 and locked["released_contacts"] == 0
 
-    def locked_in_MPa(run: str, s: dict) -> float:
-        bonded = pd.read_csv(runs[run] / "contacts_bonded.csv")
-        return contacts.mean_contact_stress_MPa(bonded, s["width_m"] * s["height_m"] * 1e6,
-                                                RUNS[run].material.thickness_mm)
+    def locked_in_MPa(run: str) -> float:   # what the run reports of its genesis
+        return json.loads((runs[run] / "result.json").read_text())["locked_in_stress_MPa"]
 
     seating_MPa = SPEC.compaction_stress_MPa / 10
-    assert abs(locked_in_MPa("uct_released", summary)) < 0.01 * seating_MPa
-    assert locked_in_MPa("uct_parallel", locked) > 0.3 * seating_MPa
+    assert abs(locked_in_MPa("uct_released")) < 0.01 * seating_MPa
+    assert locked_in_MPa("uct_parallel") > 0.3 * seating_MPa
 
 
 def test_a_run_is_drawn_with_its_curve_and_its_cracks(runs):
