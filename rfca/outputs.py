@@ -91,11 +91,6 @@ def loading_branch(curve: pd.DataFrame, test: str,
     return sign * curve[strain].to_numpy(), sign * curve["deviator_MPa"].to_numpy()
 
 
-def coordination_number(contacts: pd.DataFrame, n_particles: int) -> float:
-    """z = 2 N_c / N_p with N_c the contacts carrying a compressive normal force (Eq. 9)."""
-    return 2.0 * int((contacts["normal_force_N"] > 0).sum()) / n_particles
-
-
 def result_record(out: EngineOutputs, curve: pd.DataFrame, contacts: dict[str, pd.DataFrame],
                   cracks: pd.DataFrame, test: str, seed: int) -> dict:
     """result.json: the run's headline numbers, every name carrying its unit."""
@@ -114,7 +109,7 @@ def result_record(out: EngineOutputs, curve: pd.DataFrame, contacts: dict[str, p
     area = math.pi * float(np.sum(particles["r_m"] ** 2))
     width, height = out.summary["width_m"], out.summary["height_m"]
     # analysis.contacts builds on this module's contact types: imported here, not at the top
-    from .analysis.contacts import floaters, mean_contact_stress_MPa
+    from .analysis.contacts import coordination_number, floaters, mean_contact_stress_MPa
     bonded = contacts["bonded"]
     at_half = contacts.get("s0.5MPa")   # the paper counts its contacts at 0.5 MPa (section 4.4.2)
     return {

@@ -3,17 +3,28 @@ from __future__ import annotations
 
 import pandas as pd
 
-from ..outputs import CONTACT_TYPES, coordination_number
+from ..outputs import CONTACT_TYPES
+
+
+def active(contacts: pd.DataFrame) -> pd.DataFrame:
+    """The contacts Eq. 9 counts: PFC's active contacts, those pressed together (a compressive
+    normal force) or holding an intact bond, whatever its force. A bond installed stress-free, as
+    the cohesive deck installs its bonds, carries no force at bonding and is a contact all the
+    same; a pair that only touches without a bond and without force is not."""
+    return contacts[(contacts["normal_force_N"] > 0) | contacts["bonded"].astype(bool)]
+
+
+def coordination_number(contacts: pd.DataFrame, n_particles: int) -> float:
+    """z = 2 N_c / N_p with N_c the active contacts (Eq. 9)."""
+    return 2.0 * len(active(contacts)) / n_particles
 
 
 def contact_statistics(contacts: pd.DataFrame, n_particles: int) -> dict:
-    """Counts and share of the compressive normal force carried by Type I, II and III contacts.
-
-    Only contacts carrying a compressive normal force count as contacts (Eq. 9's N_c); bonds in
-    tension are counted separately as ``n_bonds_in_tension``.
+    """Counts of the active Type I, II and III contacts and their shares of the compressive
+    normal force. Bonds in tension are active contacts; ``n_bonds_in_tension`` counts them too.
     """
-    loaded = contacts[contacts["normal_force_N"] > 0]
-    total_force = float(loaded["normal_force_N"].sum())
+    loaded = active(contacts)
+    total_force = float(loaded["normal_force_N"].clip(lower=0.0).sum())
     stats = {"n_contacts": int(len(loaded)),
              "n_bonds_in_tension": int(((contacts["normal_force_N"] < 0) & contacts["bonded"]).sum()),
              "coordination_number": coordination_number(contacts, n_particles),
@@ -22,15 +33,16 @@ def contact_statistics(contacts: pd.DataFrame, n_particles: int) -> dict:
         of_type = loaded[loaded["contact_type"] == t]
         stats[f"n_type_{t}"] = int(len(of_type))
         stats[f"share_type_{t}"] = len(of_type) / len(loaded) if len(loaded) else float("nan")
-        stats[f"force_share_type_{t}"] = (float(of_type["normal_force_N"].sum()) / total_force
+        stats[f"force_share_type_{t}"] = (float(of_type["normal_force_N"].clip(lower=0.0).sum())
+                                          / total_force
                                           if total_force > 0 else float("nan"))
     return stats
 
 
 def floaters(contacts: pd.DataFrame, n_particles: int, min_contacts: int = 3) -> int:
-    """Discs with fewer than ``min_contacts`` contacts carrying a compressive normal force (PFC's
-    floaters, 3 by default): rattlers a genesis leaves out of the load-bearing network."""
-    loaded = contacts[contacts["normal_force_N"] > 0]
+    """Discs with fewer than ``min_contacts`` active contacts (PFC's floaters, 3 by default):
+    rattlers a genesis leaves out of the load-bearing network."""
+    loaded = active(contacts)
     per_disc = pd.concat([loaded["id1"], loaded["id2"]]).value_counts()
     return int(n_particles - (per_disc >= min_contacts).sum())
 

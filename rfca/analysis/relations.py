@@ -28,6 +28,9 @@ class Form:
     guess: Callable[[tuple[np.ndarray, ...], np.ndarray], list[float]]
     equation: str
     breakpoint_param: str | None = None  # a parameter whose interval is found by profiling
+    # distinct H values the form's terms in H need to be identifiable: with fewer, least squares
+    # lands anywhere along a valley of equally good fits (eq4's a1, a2 and a5 from two H values)
+    min_h_levels: int = 2
 
 
 FORMS: dict[str, Form] = {}
@@ -50,7 +53,8 @@ def _eq4_guess(X, y):
 
 
 register(Form("eq4", "E_MPa", ("fine_fraction", "sigma3_MPa"), ("a1", "a2", "a3", "a4", "a5"),
-              _eq4, _eq4_guess, "E = a1 exp(H/a2) + a3 s3 + a4 exp(H/a2) s3 + a5  (Eq. 4)"))
+              _eq4, _eq4_guess, "E = a1 exp(H/a2) + a3 s3 + a4 exp(H/a2) s3 + a5  (Eq. 4)",
+              min_h_levels=3))
 register(Form("plane", "E_MPa", ("fine_fraction", "sigma3_MPa"), ("b0", "b1", "b2"),
               lambda X, b0, b1, b2: b0 + b1 * X[0] + b2 * X[1],
               lambda X, y: [float(np.mean(y)), 0.0, 0.0], "E = b0 + b1 H + b2 s3"))
@@ -60,14 +64,16 @@ for _q in ("c_MPa", "phi_deg"):
                   lambda X, y: [0.0, float(np.mean(y))], f"{_q} = slope H + intercept (Eq. 7)"))
     register(Form(f"quadratic_{_q}", _q, ("fine_fraction",), ("a", "b", "c"),
                   lambda X, a, b, c: a * X[0] ** 2 + b * X[0] + c,
-                  lambda X, y: [0.0, 0.0, float(np.mean(y))], f"{_q} = a H^2 + b H + c"))
+                  lambda X, y: [0.0, 0.0, float(np.mean(y))], f"{_q} = a H^2 + b H + c",
+                  min_h_levels=3))
 register(Form("piecewise_phi_deg", "phi_deg", ("fine_fraction",),
               ("slope_below", "intercept_below", "slope_above", "breakpoint_H"),
               lambda X, m1, b1, m2, hb: np.where(X[0] <= hb, m1 * X[0] + b1,
                                                  m1 * hb + b1 + m2 * (X[0] - hb)),
               lambda X, y: [0.0, float(np.mean(y)), 0.0, float(np.median(X[0]))],
               "phi = slope_below H + intercept_below (H <= breakpoint_H), continuing with "
-              "slope_above beyond it (Eq. 8, breakpoint estimated)", breakpoint_param="breakpoint_H"))
+              "slope_above beyond it (Eq. 8, breakpoint estimated)", breakpoint_param="breakpoint_H",
+              min_h_levels=4))
 
 DEFAULT_FORMS = {"E_MPa": "eq4", "c_MPa": "linear_c_MPa", "phi_deg": "piecewise_phi_deg"}
 
@@ -110,8 +116,10 @@ def _check_data(form: Form, X: tuple[np.ndarray, ...], y: np.ndarray) -> None:
                            f"at least {n_params + 1} are needed")
     if not all(np.all(np.isfinite(v)) for v in (*X, y)):
         raise UntrustedFit(f"{form.name}: the data hold NaN or infinite values")
-    if len(np.unique(X[0])) < 2:
-        raise UntrustedFit(f"{form.name}: a relation over H needs at least two distinct H values")
+    levels = len(np.unique(X[0]))
+    if levels < form.min_h_levels:
+        raise UntrustedFit(f"{form.name}: {levels} distinct H value{'s' if levels != 1 else ''}; "
+                           f"its terms in H need at least {form.min_h_levels}")
 
 
 def fit(form_name: str, X: tuple[np.ndarray, ...], y: np.ndarray) -> RelationFit:

@@ -132,8 +132,22 @@ def test_a_user_form_can_be_registered_and_simpler_forms_are_named():
 
 
 def test_relation_over_a_single_H_is_an_error():
-    with pytest.raises(UntrustedFit, match="two distinct H"):
+    with pytest.raises(UntrustedFit, match="1 distinct H value; its terms in H need at least 2"):
         relations.fit("linear_c_MPa", (np.full(4, 0.3),), np.array([0.4, 0.41, 0.39, 0.4]))
+
+
+@pytest.mark.parametrize("form, levels", [("eq4", 3), ("quadratic_c_MPa", 3),
+                                          ("piecewise_phi_deg", 4)])
+def test_a_form_is_refused_on_fewer_H_values_than_its_terms_in_H_need(form, levels):
+    # Two H values fix any curve in H only at two points: eq4's a1 exp(H/a2) + a5 slides along a
+    # valley of exact fits, and least squares would report one point of it as the answer
+    rng = np.random.default_rng(2)
+    h = np.repeat(np.linspace(0.1, 0.7, levels - 1), 4)
+    s3 = np.tile([0.0, 0.1, 0.2, 0.4], levels - 1)
+    X = (h, s3) if form == "eq4" else (h,)
+    y = 300.0 + 100.0 * h + 20.0 * s3 + rng.normal(0, 1.0, h.size)
+    with pytest.raises(UntrustedFit, match=f"its terms in H need at least {levels}"):
+        relations.fit(form, X, y)
 
 
 def _table5_results() -> pd.DataFrame:
@@ -176,22 +190,31 @@ def test_untrusted_mohr_coulomb_fit_withholds_numbers():
     assert any("R2 = 0.179 is below 0.8" in w for w in fits["warnings"])
 
 
+def test_coordination_number_counts_pressed_pairs_and_intact_bonds():
+    # pressed; pressed and bonded; a bond in tension; a stress-free bond; touching, no force
+    df = pd.DataFrame({"normal_force_N": [1.0, 0.5, -0.2, 0.0, 0.0],
+                       "bonded": [False, True, True, True, False]})
+    assert contacts.coordination_number(df, n_particles=4) == pytest.approx(2.0)
+
+
 def test_contact_statistics_types_shares_and_coordination():
-    df = pd.DataFrame({"contact_type": ["I", "I", "II", "III", "III"],
-                       "normal_force_N": [4.0, 2.0, 2.0, 2.0, -1.0],
-                       "bonded": [True, True, False, True, True]})
+    df = pd.DataFrame({"contact_type": ["I", "I", "II", "III", "III", "III"],
+                       "normal_force_N": [4.0, 2.0, 2.0, 2.0, -1.0, 0.0],
+                       "bonded": [True, True, False, True, True, False]})
     s = contacts.contact_statistics(df, n_particles=4)
-    assert s["n_contacts"] == 4 and s["n_bonds_in_tension"] == 1
-    assert s["coordination_number"] == pytest.approx(2.0)
-    assert s["force_share_type_I"] == pytest.approx(0.6) and s["n_type_III"] == 1
+    assert s["n_contacts"] == 5 and s["n_bonds_in_tension"] == 1
+    assert s["coordination_number"] == pytest.approx(2.5)
+    assert s["force_share_type_I"] == pytest.approx(0.6) and s["n_type_III"] == 2
 
 
-def test_floaters_are_discs_with_fewer_than_three_loaded_contacts():
-    # disc 0 has three compressive contacts, disc 1 two (one bond in tension does not count),
-    # discs 2-4 one each, disc 5 none
-    df = pd.DataFrame({"id1": [0, 0, 0, 1, 1], "id2": [1, 2, 3, 4, 2],
-                       "normal_force_N": [1.0, 1.0, 1.0, 2.0, -1.0]})
-    assert contacts.floaters(df, n_particles=6) == 5
+def test_floaters_are_discs_with_fewer_than_three_active_contacts():
+    # disc 0: three pressed contacts; disc 1: two pressed and a bond in tension (three active);
+    # disc 2: a pressed contact, the bond in tension and a pair touching without bond or force
+    # (two active); discs 3-4: one each; disc 5: only that touching pair, so none
+    df = pd.DataFrame({"id1": [0, 0, 0, 1, 1, 2], "id2": [1, 2, 3, 4, 2, 5],
+                       "normal_force_N": [1.0, 1.0, 1.0, 2.0, -1.0, 0.0],
+                       "bonded": [False, False, False, False, True, False]})
+    assert contacts.floaters(df, n_particles=6) == 4
     assert contacts.floaters(df, n_particles=6, min_contacts=1) == 1
 
 

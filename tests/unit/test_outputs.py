@@ -45,11 +45,6 @@ def test_breaks_missing_from_the_breaks_list_are_a_parse_error():
         outputs.curve_table(raw, cracks)
 
 
-def test_coordination_number_counts_compressive_contacts_only():
-    contacts = pd.DataFrame({"normal_force_N": [1.0, 0.5, -0.2, 0.0]})
-    assert outputs.coordination_number(contacts, n_particles=4) == pytest.approx(1.0)
-
-
 def test_loading_branch_flips_sign_for_tension():
     curve = pd.DataFrame({"axial_strain": [0.0, -1e-4], "deviator_MPa": [0.0, -0.2]})
     strain, load = outputs.loading_branch(curve, "tension")
