@@ -25,10 +25,12 @@ def test_mohr_coulomb_fit_of_real_triaxial_runs(runs, tmp_path):
 
 
 def test_contact_types_follow_the_fine_fraction(runs):
+    # read where the paper counts them (0.5 MPa, section 4.4.2): under load, where the bonds,
+    # installed stress-free, carry the force shares
     shares = {}
     for name, h in (("uct_H0.1", 0.1), ("uct", 0.3), ("uct_H0.7", 0.7)):
         result = json.loads((runs[name] / "result.json").read_text())
-        df = pd.read_csv(runs[name] / "contacts_bonded.csv")
+        df = pd.read_csv(runs[name] / "contacts_s0.5MPa.csv")
         shares[h] = contacts.contact_statistics(df, result["n_particles"])
     assert shares[0.1]["share_type_III"] < shares[0.3]["share_type_III"] < shares[0.7]["share_type_III"]
     s01 = shares[0.1]
