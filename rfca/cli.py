@@ -223,8 +223,10 @@ def _specimen(args: argparse.Namespace) -> int:
 
 
 def _fit(args: argparse.Namespace) -> int:
+    validate.number("--bootstrap", args.bootstrap, 0, 100_000, integer=True)
+    validate.number("--bootstrap-seed", args.bootstrap_seed, 0, 2**32 - 1, integer=True)
     table = study.load_results(Path(args.path))
-    fits = study.fit_results(table)
+    fits = study.fit_results(table, bootstrap=args.bootstrap, bootstrap_seed=args.bootstrap_seed)
     out = Path(args.out) if args.out else (Path(args.path) if Path(args.path).is_dir()
                                             else Path(args.path).parent) / "fits.json"
     out.write_text(study.as_json(fits))
@@ -447,6 +449,11 @@ def build_parser() -> argparse.ArgumentParser:
     fit = _command(sub, "fit")
     fit.add_argument("path", help="a campaign directory or a results CSV")
     fit.add_argument("--out", default=None, help="fits.json path (default: beside the input)")
+    fit.add_argument("--bootstrap", type=int, default=0,
+                     help="resamples of the seeds (specimens) for 95%% intervals and bands of "
+                     "every fit (0: none; 1000 is usual; needs 3 or more seeds)")
+    fit.add_argument("--bootstrap-seed", type=int, default=0,
+                     help="random seed of the resampling (the same seed, the same intervals)")
     fit.set_defaults(func=_fit)
 
     con = _command(sub, "contacts")

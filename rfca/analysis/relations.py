@@ -122,8 +122,10 @@ def _check_data(form: Form, X: tuple[np.ndarray, ...], y: np.ndarray) -> None:
                            f"its terms in H need at least {form.min_h_levels}")
 
 
-def fit(form_name: str, X: tuple[np.ndarray, ...], y: np.ndarray) -> RelationFit:
-    """Fit one registered form; compare it with the simpler forms of the same quantity."""
+def fit(form_name: str, X: tuple[np.ndarray, ...], y: np.ndarray, detail: bool = True,
+        ) -> RelationFit:
+    """Fit one registered form; with ``detail`` (a bootstrap replicate needs only the parameters)
+    also profile its breakpoint and compare it with the simpler forms of the same quantity."""
     form = FORMS[form_name]
     X = tuple(np.asarray(v, float) for v in X)
     y = np.asarray(y, float)
@@ -138,9 +140,10 @@ def fit(form_name: str, X: tuple[np.ndarray, ...], y: np.ndarray) -> RelationFit
         aicc=_aicc(sse, len(y), len(popt)), n_points=len(y),
         params_cov=[[float(v) for v in row] for row in pcov],
         ranges={name: [float(v.min()), float(v.max())] for name, v in zip(form.variables, X)})
-    if form.breakpoint_param:
+    if detail and form.breakpoint_param:
         result.intervals[form.breakpoint_param] = _profile_interval(form, X, y, popt, sse)
-    result.simpler_form_as_good = _simpler_alternative(form, X, y, result.aicc)
+    if detail:
+        result.simpler_form_as_good = _simpler_alternative(form, X, y, result.aicc)
     return result
 
 

@@ -63,9 +63,19 @@ def _trusted(fit_dict: dict, r2: float, label: str, warnings: list[str]) -> dict
     return fit_dict
 
 
-def fit_results(df: pd.DataFrame) -> dict:
-    """Mohr-Coulomb per H, then E(H, sigma3), c(H) and phi(H) with the registered default forms."""
+def fit_results(df: pd.DataFrame, bootstrap: int = 0, bootstrap_seed: int = 0) -> dict:
+    """Mohr-Coulomb per H, then E(H, sigma3), c(H) and phi(H) with the registered default forms;
+    with ``bootstrap`` > 0 also their 95% intervals and bands over the seeds (`seed_bootstrap`)."""
     df = check_table(df)
+    fits = _point_fits(df, detail=True)
+    if bootstrap:
+        fits["seed_bootstrap"] = seed_bootstrap(df, fits, bootstrap, bootstrap_seed)
+        if "error" in fits["seed_bootstrap"]:
+            fits["warnings"].append(f"seed bootstrap: {fits['seed_bootstrap']['error']}")
+    return fits
+
+
+def _point_fits(df: pd.DataFrame, detail: bool) -> dict:
     warnings: list[str] = []
     per_h = []
     for h, group in df.groupby("fine_fraction"):
@@ -88,13 +98,101 @@ def fit_results(df: pd.DataFrame) -> dict:
             if table.empty:
                 raise UntrustedFit("no trusted points to fit")
             X = tuple(table[v].to_numpy(float) for v in form.variables)
-            rel = relations.fit(form.name, X, table[quantity].to_numpy(float))
+            rel = relations.fit(form.name, X, table[quantity].to_numpy(float), detail=detail)
             fits["relations"][quantity] = _trusted(rel.to_dict(), rel.R2, f"{quantity} {form.name}",
                                                    warnings)
         except UntrustedFit as exc:
             warnings.append(f"{quantity} ({form.name}): {exc}")
             fits["relations"][quantity] = {"form": form.name, "error": str(exc)}
     return fits
+
+
+MIN_BOOTSTRAP_SEEDS = 3
+BAND_POINTS = 21
+
+
+def seed_bootstrap(df: pd.DataFrame, fits: dict, n_replicates: int, rng_seed: int = 0) -> dict:
+    """The relations' uncertainty over specimens: the seeds (each a specimen per H, shared by all
+    its confining stresses) resampled with replacement, every fit redone on each resample.
+
+    Per relation: 95% percentile intervals of the parameters, a 95% band of the prediction over
+    the fitted H range (per confining stress for E), and the mean slope over that range with the
+    share of resamples of the opposite sign (a two-sided bootstrap p of its sign). Per H: the
+    Mohr-Coulomb parameters' intervals. A replicate whose fit fails is counted, not hidden.
+    """
+    if "seed" not in df.columns or df["seed"].nunique() < MIN_BOOTSTRAP_SEEDS:
+        n = 0 if "seed" not in df.columns else int(df["seed"].nunique())
+        return {"error": f"{n} seeds; a bootstrap over specimens needs at least "
+                         f"{MIN_BOOTSTRAP_SEEDS}"}
+    rng = np.random.default_rng(rng_seed)
+    seeds = np.sort(df["seed"].unique())
+    by_seed = {s: df[df["seed"] == s] for s in seeds}
+    replicates = []
+    for _ in range(n_replicates):
+        drawn = rng.choice(seeds, size=len(seeds), replace=True)
+        replicates.append(_point_fits(pd.concat([by_seed[s] for s in drawn]), detail=False))
+    out = {"n_replicates": int(n_replicates), "n_seeds": int(len(seeds)), "seed": int(rng_seed),
+           "method": "percentile intervals over specimens (seeds) resampled with replacement",
+           "mohr_coulomb": _mohr_coulomb_intervals(fits, replicates), "relations": {}}
+    for quantity, rel in fits["relations"].items():
+        if "error" in rel:
+            continue
+        draws = [r["relations"][quantity]["params"] for r in replicates
+                 if "params" in r["relations"].get(quantity, {})]
+        out["relations"][quantity] = _relation_intervals(rel, draws, df, n_replicates)
+    return out
+
+
+def _ci95(values) -> list[float]:
+    return [float(v) for v in np.percentile(np.asarray(values, float), [2.5, 97.5])]
+
+
+def _mohr_coulomb_intervals(fits: dict, replicates: list[dict]) -> list[dict]:
+    rows = []
+    for point in fits["mohr_coulomb"]:
+        if "error" in point:
+            continue
+        h = point["fine_fraction"]
+        same = [m for r in replicates for m in r["mohr_coulomb"]
+                if m["fine_fraction"] == h and "error" not in m]
+        row = {"fine_fraction": h, "n_fitted": len(same)}
+        if same:
+            row.update({f"{k}_ci95": _ci95([m[k] for m in same])
+                        for k in ("sigma_c_MPa", "K", "c_MPa", "phi_deg")})
+        rows.append(row)
+    return rows
+
+
+def _relation_intervals(rel: dict, draws: list[dict], df: pd.DataFrame, n_replicates: int) -> dict:
+    form = relations.FORMS[rel["form"]]
+    out = {"n_fitted": len(draws), "n_failed": n_replicates - len(draws)}
+    if len(draws) < 2:
+        return out
+    h_lo, h_hi = rel["ranges"]["fine_fraction"]
+    grid = np.linspace(h_lo, h_hi, BAND_POINTS)
+    levels = ([float(v) for v in np.sort(df["sigma3_MPa"].unique())]
+              if "sigma3_MPa" in form.variables else [None])
+
+    def predict(params: dict, s3: float | None) -> np.ndarray:
+        X = (grid,) if s3 is None else (grid, np.full_like(grid, s3))
+        return form.func(X, *(params[p] for p in form.params))
+
+    out["params_ci95"] = {p: _ci95([d[p] for d in draws]) for p in form.params}
+    out["band_95"] = []
+    for s3 in levels:
+        curves = np.array([predict(d, s3) for d in draws])
+        lo, hi = np.percentile(curves, [2.5, 97.5], axis=0)
+        out["band_95"].append({"sigma3_MPa": s3, "fine_fraction": grid.tolist(),
+                               "fitted": predict(rel["params"], s3).tolist(),
+                               "lo": lo.tolist(), "hi": hi.tolist()})
+    # the mean slope over the fitted H range, at the lowest confining stress for E
+    point = predict(rel["params"], levels[0])
+    slope = float((point[-1] - point[0]) / (h_hi - h_lo))
+    slopes = np.array([(c[-1] - c[0]) / (h_hi - h_lo) for c in (predict(d, levels[0]) for d in draws)])
+    opposite = float(np.mean(np.sign(slopes) != np.sign(slope)))
+    out["mean_slope_per_H"] = {"sigma3_MPa": levels[0], "value": slope, "ci95": _ci95(slopes),
+                               "p_sign": min(1.0, 2.0 * opposite)}
+    return out
 
 
 def replicate_scatter(df: pd.DataFrame, quantities: tuple[str, ...] = ("peak_MPa", "E_MPa"),
@@ -146,6 +244,19 @@ def summary_text(fits: dict) -> str:
             lines.append(f"  {name} 95% interval: [{lo:.3f}, {hi:.3f}]")
         if rel["simpler_form_as_good"]:
             lines.append(f"  note: the simpler form {rel['simpler_form_as_good']} does as well by AICc")
+    boot = fits.get("seed_bootstrap", {})
+    if "relations" in boot:
+        lines.append(f"Over the specimens ({boot['n_seeds']} seeds resampled "
+                     f"{boot['n_replicates']} times), 95% intervals:")
+        for quantity, b in boot["relations"].items():
+            if "params_ci95" not in b:
+                lines.append(f"  {quantity}: {b['n_fitted']} resamples fitted, too few")
+                continue
+            ci = ", ".join(f"{k} [{lo:.4g}, {hi:.4g}]" for k, (lo, hi) in b["params_ci95"].items())
+            m = b["mean_slope_per_H"]
+            lines.append(f"  {quantity}: {ci}; mean slope over H {m['value']:.4g} "
+                         f"[{m['ci95'][0]:.4g}, {m['ci95'][1]:.4g}], sign p = {m['p_sign']:.3f}"
+                         f" ({b['n_failed']} of {boot['n_replicates']} resamples not fitted)")
     if fits["warnings"]:
         lines.append("Warnings:")
         lines.extend(f"  - {w}" for w in fits["warnings"])

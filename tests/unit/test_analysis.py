@@ -297,3 +297,50 @@ def test_peak_strength_figure_draws_the_mean_over_seeds_not_a_zigzag_through_the
     assert len(lines) == 1                                   # one line per sigma3 level
     assert list(lines[0].get_xdata()) == [0.3, 0.7]
     assert lines[0].get_ydata() == pytest.approx([3.0, 3.1])  # the means over seeds
+
+
+def _seeded_results(n_seeds: int, scatter: float = 0.05) -> pd.DataFrame:
+    """A matrix from known relations, c = 0.15 + 0.3 H, phi = 30 + 10 H and Eq. 4 with the
+    paper's coefficients, each specimen (seed, H) with its own factor on sigma_c (so on c) and on
+    E at every sigma3: the seed-to-seed scatter a DEM campaign has."""
+    rng = np.random.default_rng(11)
+    rows = []
+    for seed in range(1, n_seeds + 1):
+        for h in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7):
+            c, phi = 0.15 + 0.3 * h, math.radians(30.0 + 10.0 * h)
+            sigma_c, k = 2 * c * math.cos(phi) / (1 - math.sin(phi)), (1 + math.sin(phi)) / (1 - math.sin(phi))
+            f_peak, f_e = rng.normal(1.0, scatter), rng.normal(1.0, scatter / 2)
+            for s3 in (0.0, 0.2, 0.4, 0.8):
+                e = relations.FORMS["eq4"].func((h, s3), 8.54, 0.33, 24.34, -1.64, 366.63)
+                rows.append(dict(seed=seed, fine_fraction=h, sigma3_MPa=s3,
+                                 peak_MPa=f_peak * sigma_c + k * s3, E_MPa=f_e * e))
+    return pd.DataFrame(rows)
+
+
+def test_a_seed_bootstrap_brackets_the_relations_the_specimens_came_from():
+    fits = study.fit_results(_seeded_results(6), bootstrap=30, bootstrap_seed=3)
+    boot = fits["seed_bootstrap"]
+    assert boot["n_seeds"] == 6 and boot["n_replicates"] == 30
+    c = boot["relations"]["c_MPa"]
+    lo, hi = c["params_ci95"]["slope"]
+    assert lo < 0.3 < hi and 0 < hi - lo < 0.3          # it holds the truth and says something
+    e = boot["relations"]["E_MPa"]
+    band = e["band_95"][0]
+    assert band["sigma3_MPa"] == 0.0
+    truth = relations.FORMS["eq4"].func((np.array(band["fine_fraction"]), 0.0),
+                                        8.54, 0.33, 24.34, -1.64, 366.63)
+    inside = (np.array(band["lo"]) <= truth) & (truth <= np.array(band["hi"]))
+    assert inside.mean() >= 0.8
+    assert np.all(np.array(band["lo"]) <= np.array(band["fitted"]))
+    # E rises with H (Eq. 4), and the seeds say so with confidence
+    assert e["mean_slope_per_H"]["value"] > 0 and e["mean_slope_per_H"]["p_sign"] < 0.05
+    assert {r["fine_fraction"] for r in boot["mohr_coulomb"]} == {0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7}
+    again = study.fit_results(_seeded_results(6), bootstrap=30, bootstrap_seed=3)
+    assert again["seed_bootstrap"] == boot                 # the same seed, the same intervals
+
+
+def test_a_seed_bootstrap_on_two_seeds_is_refused_with_a_warning():
+    fits = study.fit_results(_seeded_results(2), bootstrap=20)
+    assert fits["seed_bootstrap"] == {"error": "2 seeds; a bootstrap over specimens needs at least 3"}
+    assert any(w.startswith("seed bootstrap: 2 seeds") for w in fits["warnings"])
+    assert "params" in fits["relations"]["c_MPa"]          # the point fits stand

@@ -19,6 +19,7 @@ LAB = str(ROOT / "campaigns" / "data" / "lab_uct_cui2025.csv")
 REQUIRED = {
     "run": ["--test", "uct", "-H", "0.3", "--out", "{out}"],
     "specimen": ["-H", "0.3", "--out", "{out}"],
+    "fit": [LAB],
     "campaign": [CAMPAIGN, "--out", "{out}"],
     "calibrate": ["--measured", LAB, "--campaign", CAMPAIGN, "--out", "{out}"],
     "diagnose": ["--measured", LAB, "--campaign", CAMPAIGN, "--out", "{out}"],
@@ -34,6 +35,7 @@ BAD = {
     ("run", "--threads"): "0",
     ("specimen", "-H"): "0", ("specimen", "--seed"): "-1", ("specimen", "--timeout"): "-5",
     ("specimen", "--threads"): "0",
+    ("fit", "--bootstrap"): "-1", ("fit", "--bootstrap-seed"): "-3",
     ("campaign", "--workers"): "0", ("campaign", "--test-threads"): "0",
     ("campaign", "--only-H"): "0.9",
     ("calibrate", "--at"): "0.99", ("calibrate", "--seeds"): "0", ("calibrate", "--budget"): "0",
