@@ -28,6 +28,8 @@ CAMPAIGN_KEYS = {
                     "OpenMP; more than 1 is faster on paper-size specimens but not "
                     "bit-reproducible; workers x test_threads should not exceed the cores)",
     "after": f"a list of {', '.join(AFTER_STEPS)}",
+    "fit_bootstrap": "an integer in [0, 100000]: resamples of the seeds for 95% intervals and "
+                     "bands of the fits (rfca fit --bootstrap; 0: none; needs 3 or more seeds)",
     "lab_grain_densities_g_cm3": "[fine, coarse] grain densities converting a laboratory "
                                  "table's H (mass fraction) to the DEM's H (default "
                                  f"[{measured.Conversion().rho_fine_g_cm3}, "
@@ -61,6 +63,7 @@ class Campaign:
     lab_data: Path | None = None
     lab_conversion: measured.Conversion = measured.Conversion()
     test_threads: int = 1
+    fit_bootstrap: int = 0
 
     def run_specs(self, engine_version: str = "") -> list[RunSpec]:
         """Every run of the campaign, in a stable order."""
@@ -180,6 +183,8 @@ def parse(data: dict, where: str = "campaign", source: str = "", base: Path = Pa
     retries = validate.number(key("retries"), c.get("retries", 1), 0, 5, integer=True, where=where)
     threads = validate.number(key("test_threads"), c.get("test_threads", 1), 1,
                               os.cpu_count() or 1, integer=True, where=where)
+    fit_bootstrap = validate.number(key("fit_bootstrap"), c.get("fit_bootstrap", 0), 0, 100_000,
+                                    integer=True, where=where)
     after = tuple(validate.choice(key("after") + "[]", a, AFTER_STEPS, where)
                   for a in _unique_list(key("after"), c.get("after", list(AFTER_STEPS)), where))
     conversion = measured.Conversion()
@@ -208,7 +213,7 @@ def parse(data: dict, where: str = "campaign", source: str = "", base: Path = Pa
                         material=Material(**sections["material"]),
                         options=ModelOptions(**sections["options"]), loading=sections["loading"],
                         source=source, lab_data=lab, lab_conversion=conversion,
-                        test_threads=threads)
+                        test_threads=threads, fit_bootstrap=fit_bootstrap)
     try:   # the expansion checks what only the combination can (e.g. layers against coarse size)
         campaign.run_specs()
     except InputError as exc:

@@ -309,7 +309,7 @@ def post_process(out: Path, campaign: Campaign, table) -> None:
     if "fit" in campaign.after:
         from .analysis import study
         try:
-            fits = study.fit_results(table)
+            fits = study.fit_results(table, bootstrap=campaign.fit_bootstrap)
         except RfcaError as exc:
             fits = {"error": str(exc), "mohr_coulomb": [], "relations": {}, "warnings": [str(exc)]}
         write_text_atomic(out / "fits.json", study.as_json(fits))

@@ -207,18 +207,22 @@ def build(campaign_dir: Path, lab_csv: Path | None = None,
                                   "Deviator stress against axial strain by H at each confining "
                                   "stress (like Fig. 6); dots mark the peaks"))
     rel = fits.get("relations", {})
+    bands = fits.get("seed_bootstrap", {}).get("relations", {})
+    banded = (" and its 95% band over the seeds (shaded)" if bands else "")
     if (done["test"] == "triaxial").any():
-        figs.append(_figure_block(figures.modulus(done, rel.get("E_MPa")), "modulus", out,
-                                  "Elastic modulus against H and sigma3 with the fitted Eq. 4 "
-                                  "(like Figs. 7-8)"))
+        figs.append(_figure_block(figures.modulus(done, rel.get("E_MPa"),
+                                                  bands.get("E_MPa", {}).get("band_95")),
+                                  "modulus", out, "Elastic modulus against H and sigma3 with the "
+                                  f"fitted Eq. 4{banded} (like Figs. 7-8)"))
         figs.append(_figure_block(figures.peak_strength(done), "peak_strength", out,
                                   "Peak strength sigma1 against H and sigma3 (like Fig. 9)"))
         figs.append(_figure_block(figures.mohr_coulomb_plane(done, fits.get("mohr_coulomb", [])),
                                   "mohr_coulomb", out, "sigma1 at peak against sigma3 per H with "
                                   "each H's Mohr-Coulomb line"))
-        figs.append(_figure_block(figures.strength_relations(fits.get("mohr_coulomb", []), rel),
+        figs.append(_figure_block(figures.strength_relations(fits.get("mohr_coulomb", []), rel,
+                                                             bands),
                                   "strength_relations", out, "Cohesion and friction angle against "
-                                  "H with Eq. 7 and the piecewise Eq. 8 and its breakpoint "
+                                  f"H with Eq. 7 and the piecewise Eq. 8 and its breakpoint{banded} "
                                   "(like Figs. 10-11); bars are one standard error"))
     if "E_MPa" in rel and "params" in rel["E_MPa"]:
         e = rel["E_MPa"]

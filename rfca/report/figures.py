@@ -148,8 +148,15 @@ def _dedupe_legend(ax, **kwargs) -> None:
         ax.legend(unique.values(), unique.keys(), fontsize=8, **kwargs)
 
 
-def modulus(table: pd.DataFrame, fit: dict | None):
-    """Figs. 7-8: E against H at each sigma3 with the fitted Eq. 4 surface as lines."""
+def _band(ax, band: dict, colour, label: str | None = None) -> None:
+    """A relation's 95% band over the seeds (fits.json seed_bootstrap) as a shaded region."""
+    ax.fill_between(band["fine_fraction"], band["lo"], band["hi"], color=colour, alpha=0.15,
+                    lw=0, label=label)
+
+
+def modulus(table: pd.DataFrame, fit: dict | None, bands: list[dict] | None = None):
+    """Figs. 7-8: E against H at each sigma3 with the fitted Eq. 4 surface as lines, and its 95%
+    band over the seeds where the fits were bootstrapped."""
     fig, ax = plt.subplots(figsize=(6, 4.2))
     tri = table[(table["test"] == "triaxial") & table["E_MPa"].notna()]
     s3_levels = sorted(tri["sigma3_MPa"].unique())
@@ -161,6 +168,8 @@ def modulus(table: pd.DataFrame, fit: dict | None):
             h = np.linspace(tri["fine_fraction"].min(), tri["fine_fraction"].max(), 100)
             e = relations.FORMS[fit["form"]].func((h, np.full_like(h, s3)), *fit["params"].values())
             ax.plot(h, e, "-", color=colour, lw=1)
+        for band in (b for b in bands or [] if b["sigma3_MPa"] == s3):
+            _band(ax, band, colour)
     ax.set_title("E(H, sigma3): points, and Eq. 4 fitted (lines)" if fit and "params" in fit
                  else "E(H, sigma3) (Eq. 4 not fitted)", fontsize=10)
     _finish(ax, "fine fraction H (-)", "elastic modulus E (MPa)", legend=True)
@@ -201,8 +210,9 @@ def mohr_coulomb_plane(table: pd.DataFrame, mc: list[dict]):
     return fig
 
 
-def strength_relations(mc: list[dict], relations_fit: dict):
-    """Figs. 10-11: c(H) and phi(H) with their fitted relations and the phi breakpoint."""
+def strength_relations(mc: list[dict], relations_fit: dict, bands: dict | None = None):
+    """Figs. 10-11: c(H) and phi(H) with their fitted relations and the phi breakpoint, and
+    their 95% bands over the seeds where the fits were bootstrapped."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     good = pd.DataFrame([r for r in mc if "error" not in r])
     for ax, q, label in ((axes[0], "c_MPa", "cohesion c (MPa)"),
@@ -218,6 +228,8 @@ def strength_relations(mc: list[dict], relations_fit: dict):
                 h = np.linspace(good["fine_fraction"].min(), good["fine_fraction"].max(), 200)
                 ax.plot(h, relations.FORMS[rel["form"]].func((h,), *rel["params"].values()), "k-",
                         lw=1, label=f"{rel['form']} (R2 = {rel['R2']:.3f})")
+                for band in (bands or {}).get(q, {}).get("band_95", []):
+                    _band(ax, band, "k", "95% band over the seeds")
                 for name, (lo, hi) in rel.get("intervals_95", {}).items():
                     ax.axvline(rel["params"][name], color="grey", ls="--", lw=1,
                                label=f"breakpoint H = {rel['params'][name]:.2f}")

@@ -344,3 +344,21 @@ def test_a_seed_bootstrap_on_two_seeds_is_refused_with_a_warning():
     assert fits["seed_bootstrap"] == {"error": "2 seeds; a bootstrap over specimens needs at least 3"}
     assert any(w.startswith("seed bootstrap: 2 seeds") for w in fits["warnings"])
     assert "params" in fits["relations"]["c_MPa"]          # the point fits stand
+
+
+def test_the_report_figures_shade_the_seed_bands_of_the_relations():
+    from matplotlib.collections import PolyCollection
+    from rfca.report import figures
+    table = _seeded_results(6).assign(test="triaxial")
+    fits = study.fit_results(table, bootstrap=10, bootstrap_seed=1)
+    bands = fits["seed_bootstrap"]["relations"]
+
+    def shaded(fig) -> int:
+        return sum(isinstance(c, PolyCollection) for ax in fig.axes for c in ax.collections)
+
+    e_levels = len(table["sigma3_MPa"].unique())
+    assert shaded(figures.modulus(table, fits["relations"]["E_MPa"], bands["E_MPa"]["band_95"])) \
+        == e_levels
+    assert shaded(figures.modulus(table, fits["relations"]["E_MPa"])) == 0
+    drawn = figures.strength_relations(fits["mohr_coulomb"], fits["relations"], bands)
+    assert shaded(drawn) == sum("band_95" in bands.get(q, {}) for q in ("c_MPa", "phi_deg")) >= 1

@@ -67,6 +67,8 @@ def test_expansion_is_one_run_per_point():
     (('profile = "tiny"', 'profile = "tiny"\nthreads = 4'), "campaign.threads", "one of the keys"),
     (('profile = "tiny"', 'profile = "tiny"\ntest_threads = 0'), "campaign.test_threads",
      "[1, "),
+    (('profile = "tiny"', 'profile = "tiny"\nfit_bootstrap = -10'), "campaign.fit_bootstrap",
+     "[0, 100000]"),
     (("seeds = [1]", 'seeds = ["1"]'), "campaign.seeds[]", "an integer"),
     (("seeds = [1]", "seeds = 1"), "campaign.seeds", "a non-empty list"),
     (('tests = ["triaxial", "uct"]', 'tests = ["shear"]'), "campaign.tests[]", "one of uct"),
