@@ -24,17 +24,17 @@ def contact_statistics(contacts: pd.DataFrame, n_particles: int) -> dict:
     normal force. Bonds in tension are active contacts; ``n_bonds_in_tension`` counts them too.
     """
     loaded = active(contacts)
-    total_force = float(loaded["normal_force_N"].clip(lower=0.0).sum())
+    pressing = loaded["normal_force_N"].clip(lower=0.0)   # a bond's tension is no force share
+    total_force = float(pressing.sum())
     stats = {"n_contacts": int(len(loaded)),
              "n_bonds_in_tension": int(((contacts["normal_force_N"] < 0) & contacts["bonded"]).sum()),
-             "coordination_number": coordination_number(contacts, n_particles),
+             "coordination_number": 2.0 * len(loaded) / n_particles,
              "n_particles": int(n_particles)}
     for t in CONTACT_TYPES:
-        of_type = loaded[loaded["contact_type"] == t]
-        stats[f"n_type_{t}"] = int(len(of_type))
-        stats[f"share_type_{t}"] = len(of_type) / len(loaded) if len(loaded) else float("nan")
-        stats[f"force_share_type_{t}"] = (float(of_type["normal_force_N"].clip(lower=0.0).sum())
-                                          / total_force
+        of_type = loaded["contact_type"] == t
+        stats[f"n_type_{t}"] = int(of_type.sum())
+        stats[f"share_type_{t}"] = of_type.sum() / len(loaded) if len(loaded) else float("nan")
+        stats[f"force_share_type_{t}"] = (float(pressing[of_type].sum()) / total_force
                                           if total_force > 0 else float("nan"))
     return stats
 

@@ -140,9 +140,9 @@ def fit(form_name: str, X: tuple[np.ndarray, ...], y: np.ndarray, detail: bool =
         aicc=_aicc(sse, len(y), len(popt)), n_points=len(y),
         params_cov=[[float(v) for v in row] for row in pcov],
         ranges={name: [float(v.min()), float(v.max())] for name, v in zip(form.variables, X)})
-    if detail and form.breakpoint_param:
-        result.intervals[form.breakpoint_param] = _profile_interval(form, X, y, popt, sse)
     if detail:
+        if form.breakpoint_param:
+            result.intervals[form.breakpoint_param] = _profile_interval(form, X, y, popt, sse)
         result.simpler_form_as_good = _simpler_alternative(form, X, y, result.aicc)
     return result
 

@@ -120,8 +120,8 @@ def seed_bootstrap(df: pd.DataFrame, fits: dict, n_replicates: int, rng_seed: in
     share of resamples of the opposite sign (a two-sided bootstrap p of its sign). Per H: the
     Mohr-Coulomb parameters' intervals. A replicate whose fit fails is counted, not hidden.
     """
-    if "seed" not in df.columns or df["seed"].nunique() < MIN_BOOTSTRAP_SEEDS:
-        n = 0 if "seed" not in df.columns else int(df["seed"].nunique())
+    n = int(df["seed"].nunique()) if "seed" in df.columns else 0
+    if n < MIN_BOOTSTRAP_SEEDS:
         return {"error": f"{n} seeds; a bootstrap over specimens needs at least "
                          f"{MIN_BOOTSTRAP_SEEDS}"}
     rng = np.random.default_rng(rng_seed)
@@ -179,16 +179,17 @@ def _relation_intervals(rel: dict, draws: list[dict], df: pd.DataFrame, n_replic
 
     out["params_ci95"] = {p: _ci95([d[p] for d in draws]) for p in form.params}
     out["band_95"] = []
-    for s3 in levels:
-        curves = np.array([predict(d, s3) for d in draws])
-        lo, hi = np.percentile(curves, [2.5, 97.5], axis=0)
+    curves = {s3: np.array([predict(d, s3) for d in draws]) for s3 in levels}
+    for s3, at_s3 in curves.items():
+        lo, hi = np.percentile(at_s3, [2.5, 97.5], axis=0)
         out["band_95"].append({"sigma3_MPa": s3, "fine_fraction": grid.tolist(),
                                "fitted": predict(rel["params"], s3).tolist(),
                                "lo": lo.tolist(), "hi": hi.tolist()})
     # the mean slope over the fitted H range, at the lowest confining stress for E
     point = predict(rel["params"], levels[0])
     slope = float((point[-1] - point[0]) / (h_hi - h_lo))
-    slopes = np.array([(c[-1] - c[0]) / (h_hi - h_lo) for c in (predict(d, levels[0]) for d in draws)])
+    lowest = curves[levels[0]]
+    slopes = (lowest[:, -1] - lowest[:, 0]) / (h_hi - h_lo)
     opposite = float(np.mean(np.sign(slopes) != np.sign(slope)))
     out["mean_slope_per_H"] = {"sigma3_MPa": levels[0], "value": slope, "ci95": _ci95(slopes),
                                "p_sign": min(1.0, 2.0 * opposite)}
