@@ -30,6 +30,7 @@ from .errors import InputError, UntrustedFit
 G_KN_PER_KG = 9.80665e-3           # unit weight (kN/m3) = density (kg/m3) * g
 REPO_DATA = Path(__file__).resolve().parent.parent / "campaigns" / "data"
 DEFAULT_DENSITY_TABLE = REPO_DATA / "lab_uct_cui2025.csv"
+PAPER_FITS = REPO_DATA / "relations_cui2025.json"   # the paper's relations as a fits.json
 FITTED = ("E_MPa", "c_MPa", "phi_deg")   # the relations a fits.json must hold
 LABELS = {"E_MPa": ("elastic modulus E", "MPa"), "c_MPa": ("cohesion c", "MPa"),
           "phi_deg": ("friction angle phi", "deg"), "ucs_MPa": ("uniaxial strength", "MPa"),
@@ -72,7 +73,7 @@ class DesignInput:
     prototype: Prototype
     geometric_scale: float                 # C_L = L_prototype / L_model
     unit_weight_scale: float = 1.0         # C_gamma; the stress scale is C_sigma = C_L C_gamma
-    fits: str = str(REPO_DATA / "relations_cui2025.json")
+    fits: str = str(PAPER_FITS)
     tolerance: dict[str, float] = field(default_factory=dict)   # relative, per target
     default_tolerance: float = 0.1
     sigma3_MPa: float = 0.0                # confinement E is read at (model scale)

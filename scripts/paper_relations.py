@@ -1,5 +1,6 @@
 """Write campaigns/data/relations_cui2025.json: the paper's relations (Cui et al. 2025, Eq. 4, 7,
-8) as a fits.json that ``rfca design`` reads, with the uncertainty the paper lets us estimate.
+8) as a fits.json that ``rfca design`` reads, with the uncertainty the paper lets us estimate, and
+the Fig. 9 peaks that ``rfca.analysis.study.against_paper`` compares a campaign with.
 
 The paper prints coefficients only. For c (Eq. 7) and phi (Eq. 8) it also prints the points they
 were fitted to (Table 5), so their parameter covariance is the one a least-squares fit of the
@@ -26,6 +27,8 @@ from rfca.analysis.study import as_json  # noqa: E402
 OUT = ROOT / "campaigns" / "data" / "relations_cui2025.json"
 TABLE5 = pd.DataFrame({   # Table 5 (also in the paper's shared reference dem_mohr_coulomb.csv)
     "fine_fraction": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7],
+    "sigma_c_MPa": [1.49, 1.53, 1.66, 1.90, 2.21, 2.39, 2.46],
+    "K": [4.29, 3.67, 3.96, 4.27, 4.57, 4.81, 5.39],
     "c_MPa": [0.359, 0.400, 0.418, 0.459, 0.516, 0.544, 0.530],
     "phi_deg": [38.5, 34.9, 36.6, 38.4, 39.9, 41.0, 43.4]})
 PRINTED = {
@@ -34,6 +37,9 @@ PRINTED = {
     "phi_deg": ("piecewise_phi_deg", {"slope_below": -35.858, "intercept_below": 42.043,
                                       "slope_above": 16.325, "breakpoint_H": 0.2}),
 }
+# the peak strengths sigma1 the text quotes (section 4.3.1), read off Fig. 9
+PEAKS = [{"fine_fraction": h, "sigma3_MPa": s3, "peak_MPa": v, "source": "Fig. 9, section 4.3.1"}
+         for h, s3, v in ((0.1, 0.0, 1.15), (0.7, 0.0, 1.95), (0.1, 0.8, 4.76), (0.7, 0.8, 6.49))]
 H_RANGE, SIGMA3_RANGE = [0.1, 0.7], [0.0, 0.8]
 
 
@@ -82,7 +88,7 @@ def build() -> dict:
     return {"source": "Cui et al. 2025, Appl. Sci. 15, 3540: Eq. 4, 7, 8 and Table 5; "
                       "written by scripts/paper_relations.py",
             "mohr_coulomb": TABLE5.assign(source="Table 5").to_dict("records"),
-            "relations": rels, "warnings": []}
+            "peaks": PEAKS, "relations": rels, "warnings": []}
 
 
 if __name__ == "__main__":

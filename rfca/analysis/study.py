@@ -196,6 +196,85 @@ def _relation_intervals(rel: dict, draws: list[dict], df: pd.DataFrame, n_replic
     return out
 
 
+PAPER_POINTS = ((0.1, 0.0), (0.7, 0.0), (0.1, 0.8), (0.7, 0.8))   # where the paper quotes E and peaks
+
+
+def against_paper(fits: dict, paper: dict, df: pd.DataFrame | None = None) -> pd.DataFrame:
+    """rfca's fits beside the paper's (``paper``: campaigns/data/relations_cui2025.json): Table 5
+    per H, Table 4's Eq. 4 coefficients and Eq. 4 at the points the text quotes, Eq. 7 and 8, and
+    the Fig. 9 peaks (seed means of the results ``df``).
+
+    Each row holds rfca's value and its 95% interval (over the seeds where ``fits`` carries a
+    seed bootstrap, else the fit's own: 1.96 standard errors per H, a t interval for a relation's
+    coefficients, the t interval of the seed mean for a peak), the paper's value, their ratio and
+    whether the paper's value lies inside rfca's interval (``None`` where rfca has no interval).
+    """
+    boot = fits.get("seed_bootstrap", {})
+    rows: list[dict] = []
+
+    def add(item: str, source: str, value: float, interval, ref: float) -> None:
+        lo, hi = (float(v) for v in interval) if interval is not None else (math.nan, math.nan)
+        finite = math.isfinite(lo) and math.isfinite(hi)
+        rows.append({"item": item, "paper_source": source, "rfca": float(value),
+                     "rfca_lo95": lo, "rfca_hi95": hi, "paper": float(ref),
+                     "ratio": float(value) / ref if ref else math.nan,
+                     "paper_inside_95": bool(lo <= ref <= hi) if finite else None})
+
+    ours = {round(r["fine_fraction"], 6): r for r in fits.get("mohr_coulomb", []) if "error" not in r}
+    intervals = {round(r["fine_fraction"], 6): r for r in boot.get("mohr_coulomb", [])}
+    for theirs in paper.get("mohr_coulomb", []):
+        h = round(theirs["fine_fraction"], 6)
+        if h not in ours:
+            continue
+        for k in ("sigma_c_MPa", "K", "c_MPa", "phi_deg"):
+            if k not in theirs:
+                continue
+            v = ours[h][k]
+            ci = intervals.get(h, {}).get(f"{k}_ci95") or (v - 1.96 * ours[h][f"{k}_se"],
+                                                          v + 1.96 * ours[h][f"{k}_se"])
+            add(f"{k} at H = {h:g}", theirs.get("source", "Table 5"), v, ci, theirs[k])
+    labels = {"E_MPa": "Table 4 (Eq. 4)", "c_MPa": "Eq. 7", "phi_deg": "Eq. 8"}
+    for q, theirs in paper.get("relations", {}).items():
+        rel = fits.get("relations", {}).get(q, {})
+        if "params" not in rel or rel.get("form") != theirs.get("form"):
+            continue
+        b = boot.get("relations", {}).get(q, {})
+        dof = max((rel.get("n_points") or 0) - len(rel["params"]), 1)
+        t = stats.t.ppf(0.975, dof)
+        for k, ref in theirs["params"].items():
+            v, se = rel["params"][k], (rel.get("params_se") or {}).get(k, math.nan)
+            ci = (b.get("params_ci95", {}).get(k) or rel.get("intervals_95", {}).get(k)
+                  or (v - t * se, v + t * se))
+            add(f"{q} {k}", labels.get(q, q), v, ci, ref)
+        if q == "E_MPa":
+            form = relations.FORMS[rel["form"]]
+            bands = {band["sigma3_MPa"]: band for band in b.get("band_95", [])}
+            for h, s3 in PAPER_POINTS:
+                def at(params: dict) -> float:
+                    return float(form.func((np.array([h]), np.array([s3])),
+                                           *(params[p] for p in form.params))[0])
+                band = bands.get(s3)
+                ci = ((np.interp(h, band["fine_fraction"], band["lo"]),
+                       np.interp(h, band["fine_fraction"], band["hi"])) if band else None)
+                add(f"E_MPa at H = {h:g}, sigma3 = {s3:g} MPa", "Eq. 4", at(rel["params"]), ci,
+                    at(theirs["params"]))
+    if df is not None:
+        done = df[df["test"] != "tension"] if "test" in df.columns else df
+        for peak in paper.get("peaks", []):
+            at = done[np.isclose(done["fine_fraction"], peak["fine_fraction"])
+                      & np.isclose(done["sigma3_MPa"], peak["sigma3_MPa"])]["peak_MPa"]
+            if at.empty:
+                continue
+            n, mean = len(at), float(at.mean())
+            half = (stats.t.ppf(0.975, n - 1) * float(at.std(ddof=1)) / math.sqrt(n)
+                    if n > 1 else math.nan)
+            add(f"peak_MPa at H = {peak['fine_fraction']:g}, sigma3 = {peak['sigma3_MPa']:g} MPa "
+                f"({n} seeds)", peak.get("source", "Fig. 9"), mean, (mean - half, mean + half),
+                peak["peak_MPa"])
+    return pd.DataFrame(rows, columns=["item", "paper_source", "rfca", "rfca_lo95", "rfca_hi95",
+                                       "paper", "ratio", "paper_inside_95"])
+
+
 def replicate_scatter(df: pd.DataFrame, quantities: tuple[str, ...] = ("peak_MPa", "E_MPa"),
                       ) -> pd.DataFrame:
     """Seed-to-seed scatter of each test condition run on two or more replicate specimens:

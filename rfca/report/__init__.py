@@ -14,6 +14,7 @@ import pandas as pd
 
 from .. import __version__, measured, specimen
 from ..analysis import contacts as contact_stats, cracks as crack_stats, study
+from ..design import PAPER_FITS
 from ..engines.base import TEMPLATES
 from ..errors import InputError, ParseError
 from ..materials import Material
@@ -236,6 +237,14 @@ def build(campaign_dir: Path, lab_csv: Path | None = None,
         tables.append(_table_block(pd.DataFrame(mc), "mohr_coulomb", out,
                                    "Mohr-Coulomb fits per H (like Table 5), with standard errors; "
                                    "an H whose fit cannot be trusted shows the reason instead"))
+    beside = study.against_paper(fits, json.loads(PAPER_FITS.read_text()), done)
+    if not beside.empty:
+        tables.append(_table_block(beside, "against_paper", out,
+                                   "rfca's fits beside the paper's PFC2D ones (Table 5, Table 4 "
+                                   "and Eq. 4 at the points its text quotes, Eq. 7-8, the Fig. 9 "
+                                   "peaks): rfca's value with its 95% interval (over the seeds "
+                                   "where the campaign bootstraps them), the paper's, their ratio "
+                                   "and whether the paper's value lies inside rfca's interval"))
     if networks:
         figs.append(_figure_block(figures.contact_network(networks), "contact_network", out,
                                   "Contact-force network (like Fig. 12): Type I coarse-coarse "

@@ -299,15 +299,16 @@ def test_peak_strength_figure_draws_the_mean_over_seeds_not_a_zigzag_through_the
     assert lines[0].get_ydata() == pytest.approx([3.0, 3.1])  # the means over seeds
 
 
-def _seeded_results(n_seeds: int, scatter: float = 0.05) -> pd.DataFrame:
-    """A matrix from known relations, c = 0.15 + 0.3 H, phi = 30 + 10 H and Eq. 4 with the
-    paper's coefficients, each specimen (seed, H) with its own factor on sigma_c (so on c) and on
-    E at every sigma3: the seed-to-seed scatter a DEM campaign has."""
+def _seeded_results(n_seeds: int, scatter: float = 0.05, c_of=lambda h: 0.15 + 0.3 * h,
+                    phi_of=lambda h: 30.0 + 10.0 * h) -> pd.DataFrame:
+    """A matrix from known relations, by default c = 0.15 + 0.3 H, phi = 30 + 10 H, and Eq. 4 with
+    the paper's coefficients, each specimen (seed, H) with its own factor on sigma_c (so on c) and
+    on E at every sigma3: the seed-to-seed scatter a DEM campaign has."""
     rng = np.random.default_rng(11)
     rows = []
     for seed in range(1, n_seeds + 1):
         for h in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7):
-            c, phi = 0.15 + 0.3 * h, math.radians(30.0 + 10.0 * h)
+            c, phi = c_of(h), math.radians(phi_of(h))
             sigma_c, k = 2 * c * math.cos(phi) / (1 - math.sin(phi)), (1 + math.sin(phi)) / (1 - math.sin(phi))
             f_peak, f_e = rng.normal(1.0, scatter), rng.normal(1.0, scatter / 2)
             for s3 in (0.0, 0.2, 0.4, 0.8):
@@ -362,3 +363,40 @@ def test_the_report_figures_shade_the_seed_bands_of_the_relations():
     assert shaded(figures.modulus(table, fits["relations"]["E_MPa"])) == 0
     drawn = figures.strength_relations(fits["mohr_coulomb"], fits["relations"], bands)
     assert shaded(drawn) == sum("band_95" in bands.get(q, {}) for q in ("c_MPa", "phi_deg")) >= 1
+
+
+def _paper_relations() -> dict:
+    return json.loads((Path(__file__).parents[2] / "campaigns" / "data"
+                       / "relations_cui2025.json").read_text())
+
+
+def _eq8(h: float) -> float:
+    return -35.858 * h + 42.043 if h <= 0.2 else -35.858 * 0.2 + 42.043 + 16.325 * (h - 0.2)
+
+
+def test_a_matrix_from_the_papers_relations_agrees_with_the_paper_side_by_side():
+    paper = _paper_relations()
+    results = _seeded_results(6, c_of=lambda h: 0.322 * h + 0.332, phi_of=_eq8)
+    table = study.against_paper(study.fit_results(results, bootstrap=40, bootstrap_seed=2),
+                                paper, results).set_index("item")
+    for item in ("c_MPa slope", "c_MPa intercept", "E_MPa at H = 0.1, sigma3 = 0 MPa",
+                 "E_MPa at H = 0.7, sigma3 = 0.8 MPa", "phi_deg slope_above"):
+        assert table.loc[item, "paper_inside_95"], item
+        assert table.loc[item, "ratio"] == pytest.approx(1.0, abs=0.15)
+    # Table 5 per H: the specimens' c at H = 0.4 is Eq. 7's 0.461, the paper's point 0.459
+    assert table.loc["c_MPa at H = 0.4", "rfca"] == pytest.approx(0.461, rel=0.1)
+    assert table.loc["E_MPa at H = 0.7, sigma3 = 0 MPa", "paper"] == pytest.approx(437.9, abs=0.1)
+    peak = table.loc["peak_MPa at H = 0.1, sigma3 = 0 MPa (6 seeds)"]
+    assert peak["paper"] == 1.15 and peak["rfca_lo95"] < peak["rfca"] < peak["rfca_hi95"]
+
+
+def test_a_cohesion_half_again_the_papers_is_told_apart_from_it():
+    results = _seeded_results(6, c_of=lambda h: 1.5 * (0.322 * h + 0.332), phi_of=_eq8)
+    table = study.against_paper(study.fit_results(results, bootstrap=40, bootstrap_seed=2),
+                                _paper_relations(), results).set_index("item")
+    assert table.loc["c_MPa intercept", "ratio"] == pytest.approx(1.5, rel=0.1)
+    assert not table.loc["c_MPa intercept", "paper_inside_95"]
+    assert not table.loc["c_MPa at H = 0.1", "paper_inside_95"]
+    # without a bootstrap the fit's own intervals stand in, and say so by being finite
+    plain = study.against_paper(study.fit_results(results), _paper_relations()).set_index("item")
+    assert np.isfinite(plain.loc["c_MPa slope", ["rfca_lo95", "rfca_hi95"]].astype(float)).all()
