@@ -1,0 +1,186 @@
+"""What a smaller specimen keeps of the paper's: UCS, E at the platens and at the gauge, porosity
+and the coordination number at 0.5 MPa against the specimen's width and the fines' diameter
+factor (the fine-to-coarse size ratio is 9.4 at factor 1, the paper's Table 3 sizes), at several
+H, seeds as replicates, beside the paper-size runs given as references (archives or run
+directories).
+
+Every specimen is the paper's recipe scaled: width w, height 2 w, Table 3's coarse sizes, fine
+diameters times the factor, Eq. 2-3 counts at the paper's porosity 0.072 (a packing that jams
+looser stands taller), 8 layers, packed by LIGGGHTS as the paper-size ones are; UCTs with Table 3's
+parameters, the bond model and genesis of the given ``[options]``, and the loading of
+campaigns/paper_uct_parallel.toml (density scaling 2, fast start x2), so that the references and
+the small specimens differ in size alone.
+
+    .venv/bin/python bench/scale_study.py [--widths 16 25] [--fine-factors 3 2 1.5]
+        [-H 0.1 0.4 0.7] [--seeds 3] [--bond-model parallel] [--workers 1]
+        [--reference DIR ...] [--workdir DIR] [--out F.json] [--figure F.png]
+
+Runs go cheapest first; with ``--workdir`` a rerun reuses the finished ones, so an interrupted
+study resumes. Per (width, factor, H): the seed mean, sample sd and n of each quantity, and its
+ratio to the reference at that H where one is given.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from rfca import runner, specimen
+from rfca.analysis import contacts
+from rfca.materials import ModelOptions
+from rfca.runspec import LoadingSpec, RunSpec
+
+QUANTITIES = ("peak_MPa", "E_MPa", "E_gauge_MPa", "porosity", "coordination_at_0.5MPa",
+              "n_particles", "height_mm")
+PAPER = specimen.profile("paper")
+
+
+def spec_for(width_mm: float, factor: float, h: float, seed: int) -> specimen.SpecimenSpec:
+    """The paper's specimen recipe at width ``width_mm`` with fines ``factor`` times Table 3's."""
+    fine = tuple(round(d * factor, 6) for d in specimen.PAPER_FINE_DIAMETER_MM)
+    return PAPER.specimen(h, seed=seed, width_mm=width_mm, height_mm=2.0 * width_mm,
+                          fine_diameter_mm=fine)
+
+
+def measure(run_dir: Path) -> dict:
+    """The compared quantities of one finished UCT, from a run directory or its archive."""
+    result = json.loads((run_dir / "result.json").read_text())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    name = next((n for n in ("contacts_s0.5MPa.csv", "contacts_s0.5MPa.csv.gz")
+                 if (run_dir / n).exists()), None)   # an archive keeps its tables gzipped
+    at_half = (contacts.coordination_number(pd.read_csv(run_dir / name), result["n_particles"])
+               if name else float("nan"))   # a specimen weaker than 0.5 MPa has no such table
+    return {"peak_MPa": result["peak_MPa"], "E_MPa": result["E_MPa"],
+            "E_gauge_MPa": result["E_gauge_MPa"], "porosity": result["porosity"],
+            "coordination_at_0.5MPa": at_half, "n_particles": result["n_particles"],
+            "height_mm": summary["height_m"] * 1e3}
+
+
+def reference_point(run_dir: Path) -> tuple[float, dict]:
+    """(H, quantities) of a paper-size reference run."""
+    result = json.loads((run_dir / "result.json").read_text())
+    return float(result["fine_fraction"]), measure(run_dir)
+
+
+def summarise(rows: dict, references: dict[float, dict]) -> dict:
+    """Seed statistics per (width, factor, H), with the ratio to the reference at that H."""
+    groups: dict[tuple, list[dict]] = {}
+    for (w, f, h, _), row in rows.items():
+        groups.setdefault((w, f, h), []).append(row)
+    out = {}
+    for (w, f, h), group in sorted(groups.items()):
+        entry = {}
+        for q in QUANTITIES:
+            v = np.array([r[q] for r in group], dtype=float)
+            ok = v[np.isfinite(v)]
+            mean = float(ok.mean()) if len(ok) else float("nan")
+            ref = references.get(h, {}).get(q)
+            entry[q] = {"mean": mean, "sd": float(ok.std(ddof=1)) if len(ok) > 1 else None,
+                        "n": int(len(ok)),
+                        "over_paper_size": mean / ref if ref else None}
+        out[f"w{w:g}:f{f:g}:H{h:g}"] = {"width_mm": w, "fine_factor": f, "H": h, **entry}
+    return out
+
+
+def figure(summary: dict, references: dict[float, dict], path: Path) -> None:
+    """UCS, E (platens, gauge) and coordination against width, a line per (factor, H)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    panels = (("peak_MPa", "UCS (MPa)"), ("E_MPa", "E at the platens (MPa)"),
+              ("E_gauge_MPa", "E at the gauge (MPa)"), ("coordination_at_0.5MPa",
+                                                          "coordination at 0.5 MPa"))
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7.5), sharex=True)
+    hs = sorted({e["H"] for e in summary.values()} | set(references))
+    colours = {h: plt.cm.viridis(i / max(len(hs) - 1, 1)) for i, h in enumerate(hs)}
+    factors = sorted({e["fine_factor"] for e in summary.values()})
+    markers = dict(zip(factors, "osD^v"))
+    for ax, (q, label) in zip(axes.flat, panels):
+        for f in factors:
+            for h in hs:
+                pts = sorted((e["width_mm"], e[q]["mean"], e[q]["sd"] or 0.0)
+                             for e in summary.values() if e["fine_factor"] == f and e["H"] == h)
+                if pts:
+                    w, m, sd = map(np.array, zip(*pts))
+                    ax.errorbar(w, m, yerr=sd, marker=markers[f], color=colours[h], capsize=3,
+                                label=f"H {h:g}, fines x{f:g}", alpha=0.85)
+        for h, ref in references.items():
+            ax.plot([50.0], [ref[q]], marker="*", markersize=14, color=colours[h],
+                    markeredgecolor="k", linestyle="none", label=f"H {h:g}, paper size")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("specimen width (mm; height 2 x width)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.suptitle("Scale study: seed mean +- sd against the paper-size runs (stars)")
+    fig.tight_layout(rect=(0, 0.12, 1, 0.96))
+    fig.savefig(path, dpi=120)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--widths", type=float, nargs="+", default=[16.0, 25.0])
+    parser.add_argument("--fine-factors", type=float, nargs="+", default=[3.0, 2.0, 1.5])
+    parser.add_argument("-H", type=float, nargs="+", default=[0.1, 0.4, 0.7])
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--bond-model", default="parallel", choices=["cohesive", "parallel"])
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--reference", nargs="*", default=[],
+                        help="paper-size runs (run directories or archives) to compare with")
+    parser.add_argument("--workdir", default=None, help="keep the runs here (a rerun reuses them)")
+    parser.add_argument("--out", default=None, help="JSON record (default: print only)")
+    parser.add_argument("--figure", default=None, help="PNG of the study")
+    args = parser.parse_args()
+    references = dict(reference_point(Path(p)) for p in args.reference)
+    options = ModelOptions(bond_model=args.bond_model)
+    loading = LoadingSpec(test="uct", vtk_every=0, density_scaling=2.0, fast_rate_factor=2.0)
+    keys = [(w, f, h, s) for w in args.widths for f in args.fine_factors for h in args.H
+            for s in range(1, args.seeds + 1)]
+    # cheapest first: the cost of a UCT grows with its discs over the fines' diameter (timestep)
+    keys.sort(key=lambda k: sum(specimen.particle_counts(spec_for(*k))) / k[1])
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.workdir or tmp)
+        done: dict = {}
+
+        def one(key):
+            w, f, h, s = key
+            out = root / f"uct-w{w:g}-f{f:g}-H{h:g}-{s}"
+            spec = RunSpec(specimen=spec_for(w, f, h, s), options=options, loading=loading,
+                           timeout_s=43200)
+            if not (out / "result.json").exists():
+                runner.run(spec, out, specimen_cache=root / "specimens")
+            done[key] = measure(out)
+            print(f"done {len(done)}/{len(keys)}: width {w:g} mm, fines x{f:g}, H {h:g}, seed {s}: "
+                  f"UCS {done[key]['peak_MPa']:.3f} MPa, E {done[key]['E_MPa']:.0f} MPa",
+                  flush=True)
+            return key, done[key]
+
+        with ThreadPoolExecutor(max_workers=args.workers) as pool:
+            rows = dict(pool.map(one, keys))
+    summary = summarise(rows, references)
+    for label, e in summary.items():
+        print(label + ": " + "  ".join(
+            f"{q} {e[q]['mean']:.4g}+-{e[q]['sd'] or 0:.2g}"
+            + (f" (x{e[q]['over_paper_size']:.2f})" if e[q]["over_paper_size"] else "")
+            for q in QUANTITIES), flush=True)
+    record = {"bond_model": args.bond_model, "loading": "density scaling 2, fast start x2",
+              "packer": "liggghts", "seeds": args.seeds,
+              "references": {f"H{h:g}": ref for h, ref in references.items()},
+              "per_run": {f"w{w:g}:f{f:g}:H{h:g}:seed{s}": row for (w, f, h, s), row in rows.items()},
+              "summary": summary}
+    if args.out:
+        Path(args.out).write_text(json.dumps(record, indent=1) + "\n")
+        print(f"wrote {args.out}")
+    if args.figure:
+        figure(summary, references, Path(args.figure))
+        print(f"wrote {args.figure}")
+
+
+if __name__ == "__main__":
+    main()
