@@ -118,7 +118,8 @@ def seed_bootstrap(df: pd.DataFrame, fits: dict, n_replicates: int, rng_seed: in
     Per relation: 95% percentile intervals of the parameters, a 95% band of the prediction over
     the fitted H range (per confining stress for E), and the mean slope over that range with the
     share of resamples of the opposite sign (a two-sided bootstrap p of its sign). Per H: the
-    Mohr-Coulomb parameters' intervals. A replicate whose fit fails is counted, not hidden.
+    Mohr-Coulomb parameters' intervals. The UCS's slope over H the same way. A replicate whose
+    fit fails is counted, not hidden.
     """
     n = int(df["seed"].nunique()) if "seed" in df.columns else 0
     if n < MIN_BOOTSTRAP_SEEDS:
@@ -127,13 +128,22 @@ def seed_bootstrap(df: pd.DataFrame, fits: dict, n_replicates: int, rng_seed: in
     rng = np.random.default_rng(rng_seed)
     seeds = np.sort(df["seed"].unique())
     by_seed = {s: df[df["seed"] == s] for s in seeds}
-    replicates = []
+    replicates, ucs_slopes = [], []
     for _ in range(n_replicates):
         drawn = rng.choice(seeds, size=len(seeds), replace=True)
-        replicates.append(_point_fits(pd.concat([by_seed[s] for s in drawn]), detail=False))
+        resample = pd.concat([by_seed[s] for s in drawn])
+        replicates.append(_point_fits(resample, detail=False))
+        ucs_slopes.append(_ucs_slope(resample))
     out = {"n_replicates": int(n_replicates), "n_seeds": int(len(seeds)), "seed": int(rng_seed),
            "method": "percentile intervals over specimens (seeds) resampled with replacement",
            "mohr_coulomb": _mohr_coulomb_intervals(fits, replicates), "relations": {}}
+    slope = _ucs_slope(df)
+    if math.isfinite(slope):
+        drawn_slopes = np.array(ucs_slopes)
+        out["ucs_slope_per_H"] = {
+            "value": slope, "ci95": _ci95(drawn_slopes),
+            "p_sign": min(1.0, 2.0 * float(np.mean(np.sign(drawn_slopes) != np.sign(slope)))),
+            "method": "least-squares slope of the unconfined peaks over H"}
     for quantity, rel in fits["relations"].items():
         if "error" in rel:
             continue
@@ -141,6 +151,16 @@ def seed_bootstrap(df: pd.DataFrame, fits: dict, n_replicates: int, rng_seed: in
                  if "params" in r["relations"].get(quantity, {})]
         out["relations"][quantity] = _relation_intervals(rel, draws, df, n_replicates)
     return out
+
+
+def _ucs_slope(df: pd.DataFrame) -> float:
+    """dUCS/dH (MPa per unit H): the least-squares slope of the peaks at sigma3 = 0 over H; NaN
+    on fewer than two H values."""
+    uct = df[df["sigma3_MPa"] == 0]
+    if uct["fine_fraction"].nunique() < 2:
+        return math.nan
+    return float(np.polyfit(uct["fine_fraction"].to_numpy(float), uct["peak_MPa"].to_numpy(float),
+                            1)[0])
 
 
 def _ci95(values) -> list[float]:
@@ -337,6 +357,10 @@ def summary_text(fits: dict) -> str:
             lines.append(f"  {quantity}: {ci}; mean slope over H {m['value']:.4g} "
                          f"[{m['ci95'][0]:.4g}, {m['ci95'][1]:.4g}], sign p = {m['p_sign']:.3f}"
                          f" ({b['n_failed']} of {boot['n_replicates']} resamples not fitted)")
+        if "ucs_slope_per_H" in boot:
+            u = boot["ucs_slope_per_H"]
+            lines.append(f"  dUCS/dH {u['value']:.4g} MPa [{u['ci95'][0]:.4g}, {u['ci95'][1]:.4g}], "
+                         f"sign p = {u['p_sign']:.3f}")
     if fits["warnings"]:
         lines.append("Warnings:")
         lines.extend(f"  - {w}" for w in fits["warnings"])
