@@ -12,7 +12,8 @@ campaigns/paper_uct_parallel.toml (density scaling 2, fast start x2), so that th
 the small specimens differ in size alone.
 
     .venv/bin/python bench/scale_study.py [--widths 16 25] [--fine-factors 3 2 1.5]
-        [-H 0.1 0.4 0.7] [--seeds 3] [--bond-model parallel] [--workers 1]
+        [-H 0.1 0.4 0.7] [--seeds 3] [--bond-model parallel] [--release]
+        [--genesis-porosity P] [--workers 1] [--specimen-cache DIR]
         [--reference DIR ...] [--workdir DIR] [--out F.json] [--figure F.png]
 
 Runs go cheapest first; with ``--workdir`` a rerun reuses the finished ones, so an interrupted
@@ -130,15 +131,22 @@ def main() -> None:
     parser.add_argument("-H", type=float, nargs="+", default=[0.1, 0.4, 0.7])
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--bond-model", default="parallel", choices=["cohesive", "parallel"])
+    parser.add_argument("--release", action="store_true",
+                        help="contact_release: the parallel bond's contacts stress-free at bonding")
+    parser.add_argument("--genesis-porosity", type=float, default=0.0,
+                        help="compress each packing to this porosity before bonding (0: as packed)")
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--reference", nargs="*", default=[],
                         help="paper-size runs (run directories or archives) to compare with")
     parser.add_argument("--workdir", default=None, help="keep the runs here (a rerun reuses them)")
+    parser.add_argument("--specimen-cache", default=None,
+                        help="packings shared with other studies (default: WORKDIR/specimens)")
     parser.add_argument("--out", default=None, help="JSON record (default: print only)")
     parser.add_argument("--figure", default=None, help="PNG of the study")
     args = parser.parse_args()
     references = dict(reference_point(Path(p)) for p in args.reference)
-    options = ModelOptions(bond_model=args.bond_model)
+    options = ModelOptions(bond_model=args.bond_model, contact_release=args.release,
+                           genesis_porosity=args.genesis_porosity)
     loading = LoadingSpec(test="uct", vtk_every=0, density_scaling=2.0, fast_rate_factor=2.0)
     keys = [(w, f, h, s) for w in args.widths for f in args.fine_factors for h in args.H
             for s in range(1, args.seeds + 1)]
@@ -146,6 +154,7 @@ def main() -> None:
     keys.sort(key=lambda k: sum(specimen.particle_counts(spec_for(*k))) / k[1])
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.workdir or tmp)
+        cache = Path(args.specimen_cache) if args.specimen_cache else root / "specimens"
         done: dict = {}
 
         def one(key):
@@ -154,7 +163,7 @@ def main() -> None:
             spec = RunSpec(specimen=spec_for(w, f, h, s), options=options, loading=loading,
                            timeout_s=43200)
             if not (out / "result.json").exists():
-                runner.run(spec, out, specimen_cache=root / "specimens")
+                runner.run(spec, out, specimen_cache=cache)
             done[key] = measure(out)
             print(f"done {len(done)}/{len(keys)}: width {w:g} mm, fines x{f:g}, H {h:g}, seed {s}: "
                   f"UCS {done[key]['peak_MPa']:.3f} MPa, E {done[key]['E_MPa']:.0f} MPa",
@@ -169,7 +178,8 @@ def main() -> None:
             f"{q} {e[q]['mean']:.4g}+-{e[q]['sd'] or 0:.2g}"
             + (f" (x{e[q]['over_paper_size']:.2f})" if e[q]["over_paper_size"] else "")
             for q in QUANTITIES), flush=True)
-    record = {"bond_model": args.bond_model, "loading": "density scaling 2, fast start x2",
+    record = {"bond_model": args.bond_model, "contact_release": args.release,
+              "genesis_porosity": args.genesis_porosity, "loading": "density scaling 2, fast start x2",
               "packer": "liggghts", "seeds": args.seeds,
               "references": {f"H{h:g}": ref for h, ref in references.items()},
               "per_run": {f"w{w:g}:f{f:g}:H{h:g}:seed{s}": row for (w, f, h, s), row in rows.items()},

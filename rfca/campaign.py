@@ -206,7 +206,7 @@ def parse(data: dict, where: str = "campaign", source: str = "", base: Path = Pa
         except InputError as exc:
             raise InputError(key("lab_data"), c["lab_data"], f"{CAMPAIGN_KEYS['lab_data']} "
                              f"({exc})", where) from None
-    sections = {s: _section(s, data.get(s, {}), where) for s in SECTION_TYPES}
+    sections = {s: section_values(s, data.get(s, {}), where) for s in SECTION_TYPES}
     campaign = Campaign(name=name, engine=engine, profile=profile, tests=tests,
                         fine_fractions=h_list, sigma3_MPa=s3_list, seeds=seeds, timeout_s=timeout,
                         retries=retries, after=after, specimen=sections["specimen"],
@@ -233,8 +233,9 @@ def _unique_list(name: str, value: object, where: str) -> list:
     return value
 
 
-def _section(section: str, values: object, where: str) -> dict:
-    """Check a section's keys against its dataclass fields and its values by constructing it."""
+def section_values(section: str, values: object, where: str) -> dict:
+    """Check a section's keys against its dataclass fields and its values by constructing it
+    (a campaign file's sections, and `rfca run --option`)."""
     cls = SECTION_TYPES[section]
     if not isinstance(values, dict):
         raise InputError(f"[{section}]", values, "a table of keys", where)

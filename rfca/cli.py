@@ -8,6 +8,7 @@ import math
 import os
 import sys
 import time
+import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -16,6 +17,7 @@ from . import __version__, executor, runner, specimen, validate
 from .analysis import study
 from .engines import get_engine
 from .errors import InputError, RfcaError
+from .materials import ModelOptions
 from .runspec import TESTS, LoadingSpec, RunSpec
 from .stages.specimen import prepare_specimen
 
@@ -194,6 +196,7 @@ def _run(args: argparse.Namespace) -> int:
         loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
                               **{k: v for k, v in optional.items() if v is not None})
         run_spec = RunSpec(specimen=_specimen_spec(args), loading=loading,
+                           options=_model_options(args.option),
                            timeout_s=args.timeout, test_threads=args.threads)
     result = runner.run(run_spec, Path(args.out), progress=_progress(),
                         specimen_dir=Path(args.specimen) if args.specimen else None)
@@ -205,6 +208,27 @@ def _run(args: argparse.Namespace) -> int:
     print("drew " + ", ".join(str(p) for p in report.run_figures(Path(args.out))))
     print(f"run directory: {args.out}")
     return 0
+
+
+def _model_options(texts: list[str]) -> ModelOptions:
+    """--option KEY=VALUE texts as ModelOptions, each value read as a TOML value (a bare word
+    as a string), checked as a campaign's [options] section is."""
+    from . import campaign as campaign_file
+    values = {}
+    for text in texts:
+        key, sep, raw = text.partition("=")
+        if not sep or not key.strip():
+            raise InputError("--option", text, "KEY=VALUE, e.g. bond_model=cohesive")
+        try:
+            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()
+        values[key.strip()] = value
+    try:
+        return ModelOptions(**campaign_file.section_values("options", values, "--option"))
+    except InputError as exc:
+        raise InputError(f"--option {exc.field.removeprefix('options.')}", exc.value,
+                         exc.allowed) from None
 
 
 def _specimen(args: argparse.Namespace) -> int:
@@ -426,6 +450,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--threads", type=int, default=1,
                      help="engine threads of the test (YADE's OpenMP): faster on paper-size "
                           "specimens, not bit-reproducible above 1 (default 1)")
+    run.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                     help="a model option of a campaign's [options] section, e.g. "
+                          "bond_model=cohesive or bond_gap_factor=1.0 (repeatable; 'rfca "
+                          "effects' and the campaign-file reference list them)")
     run.add_argument("--out", required=True, help="run directory (created, or resumed)")
     run.add_argument("--specimen", default=None,
                      help="a specimen directory from 'rfca specimen' with the same -H, --profile "
