@@ -99,6 +99,13 @@ PROFILES: dict[str, Profile] = {
         Profile("quick", 16.0, 32.0, 3.0, 0.16, 8,
                 "specimen 16 x 32 mm (0.32 x the paper's), fine diameters x3 (0.72-0.81 mm), "
                 "porosity 0.16; coarse sizes and 8 layers as the paper. 190-690 discs."),
+        Profile("study", 25.0, 50.0, 3.0, 0.072, 8,
+                "specimen 25 x 50 mm (half the paper's), fine diameters x3 (0.72-0.81 mm), "
+                "Eq. 2-3 counts at the paper's porosity 0.072 (the packing jams at 0.14-0.16 and "
+                "stands about 10% taller), 8 layers, packed by LIGGGHTS as the paper's; "
+                "coarse sizes as the paper. 510-1,860 discs: the paper's matrix with 3 seeds on "
+                "a workstation (docs/validation/scale-study.md).",
+                packer="liggghts"),
         Profile("paper", 50.0, 100.0, 1.0, 0.072, 8,
                 "the paper's geometry: 50 x 100 mm, Table 3 sizes, porosity 0.072 implied by "
                 "Table 2's counts, 8 layers. 10,000-64,000 discs; packed by LIGGGHTS "
