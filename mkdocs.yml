@@ -83,6 +83,7 @@ nav:
       - validation/index.md
       - Specimens: validation/specimens.md
       - Paper-size tests: validation/paper-tests.md
+      - Scale study: validation/scale-study.md
       - Replicates: validation/replicates.md
       - Calibration: validation/calibration.md
       - Diagnosis: validation/diagnosis.md

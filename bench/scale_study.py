@@ -1,5 +1,5 @@
 """What a smaller specimen keeps of the paper's: UCS, E at the platens and at the gauge, porosity
-and the coordination number at 0.5 MPa against the specimen's width and the fines' diameter
+(the whole specimen's, and its interior's, 5 mm in from every side) and the coordination number at 0.5 MPa against the specimen's width and the fines' diameter
 factor (the fine-to-coarse size ratio is 9.4 at factor 1, the paper's Table 3 sizes), at several
 H, seeds as replicates, beside the paper-size runs given as references (archives or run
 directories).
@@ -17,7 +17,7 @@ the small specimens differ in size alone.
         [--reference DIR ...] [--workdir DIR] [--out F.json] [--figure F.png]
 
 Runs go cheapest first; with ``--workdir`` a rerun reuses the finished ones, so an interrupted
-study resumes. Per (width, factor, H): the seed mean, sample sd and n of each quantity, and its
+study resumes, and ``--finished-only`` records those finished so far without running more. Per (width, factor, H): the seed mean, sample sd and n of each quantity, and its
 ratio to the reference at that H where one is given.
 """
 from __future__ import annotations
@@ -30,14 +30,16 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.spatial import cKDTree
 
 from rfca import runner, specimen
 from rfca.analysis import contacts
 from rfca.materials import ModelOptions
 from rfca.runspec import LoadingSpec, RunSpec
 
-QUANTITIES = ("peak_MPa", "E_MPa", "E_gauge_MPa", "porosity", "coordination_at_0.5MPa",
-              "n_particles", "height_mm")
+QUANTITIES = ("peak_MPa", "E_MPa", "E_gauge_MPa", "porosity", "porosity_interior",
+              "coordination_at_0.5MPa", "n_particles", "height_mm")
+INTERIOR_MARGIN_MM = 5.0   # two coarse diameters: the interior leaves out the skin along every side
 PAPER = specimen.profile("paper")
 
 
@@ -46,6 +48,23 @@ def spec_for(width_mm: float, factor: float, h: float, seed: int) -> specimen.Sp
     fine = tuple(round(d * factor, 6) for d in specimen.PAPER_FINE_DIAMETER_MM)
     return PAPER.specimen(h, seed=seed, width_mm=width_mm, height_mm=2.0 * width_mm,
                           fine_diameter_mm=fine)
+
+
+def interior_porosity(particles: pd.DataFrame, margin_mm: float = INTERIOR_MARGIN_MM,
+                      grid: int = 400) -> float:
+    """The void share of the specimen's interior, ``margin_mm`` in from each side, on a grid of
+    sample points (grid points along the height, proportionally fewer across)."""
+    x, y, r = (particles[c].to_numpy() * 1e3 for c in ("x_m", "y_m", "r_m"))
+    lo, hi = np.array([(x - r).min(), (y - r).min()]), np.array([(x + r).max(), (y + r).max()])
+    ny = grid
+    nx = max(int(grid * (hi[0] - lo[0] - 2 * margin_mm) / (hi[1] - lo[1] - 2 * margin_mm)), 1)
+    gx, gy = np.meshgrid(np.linspace(lo[0] + margin_mm, hi[0] - margin_mm, nx),
+                         np.linspace(lo[1] + margin_mm, hi[1] - margin_mm, ny))
+    points = np.c_[gx.ravel(), gy.ravel()]
+    near = cKDTree(np.c_[x, y]).query_ball_point(points, r.max())
+    solid = [any((x[j] - px) ** 2 + (y[j] - py) ** 2 <= r[j] ** 2 for j in js)
+             for (px, py), js in zip(points, near)]
+    return 1.0 - float(np.mean(solid))
 
 
 def measure(run_dir: Path) -> dict:
@@ -58,6 +77,9 @@ def measure(run_dir: Path) -> dict:
                if name else float("nan"))   # a specimen weaker than 0.5 MPa has no such table
     return {"peak_MPa": result["peak_MPa"], "E_MPa": result["E_MPa"],
             "E_gauge_MPa": result["E_gauge_MPa"], "porosity": result["porosity"],
+            "porosity_interior": interior_porosity(pd.read_csv(
+                run_dir / next(n for n in ("particles.csv", "particles.csv.gz")
+                               if (run_dir / n).exists()))),
             "coordination_at_0.5MPa": at_half, "n_particles": result["n_particles"],
             "height_mm": summary["height_m"] * 1e3}
 
@@ -141,6 +163,8 @@ def main() -> None:
     parser.add_argument("--workdir", default=None, help="keep the runs here (a rerun reuses them)")
     parser.add_argument("--specimen-cache", default=None,
                         help="packings shared with other studies (default: WORKDIR/specimens)")
+    parser.add_argument("--finished-only", action="store_true",
+                        help="run nothing: record the runs of --workdir that have finished")
     parser.add_argument("--out", default=None, help="JSON record (default: print only)")
     parser.add_argument("--figure", default=None, help="PNG of the study")
     args = parser.parse_args()
@@ -159,7 +183,7 @@ def main() -> None:
 
         def one(key):
             w, f, h, s = key
-            out = root / f"uct-w{w:g}-f{f:g}-H{h:g}-{s}"
+            out = root / "uct-w{:g}-f{:g}-H{:g}-{}".format(*key)
             spec = RunSpec(specimen=spec_for(w, f, h, s), options=options, loading=loading,
                            timeout_s=43200)
             if not (out / "result.json").exists():
@@ -170,6 +194,9 @@ def main() -> None:
                   flush=True)
             return key, done[key]
 
+        if args.finished_only:
+            keys = [k for k in keys if (root / "uct-w{:g}-f{:g}-H{:g}-{}".format(*k)
+                                        / "result.json").exists()]
         with ThreadPoolExecutor(max_workers=args.workers) as pool:
             rows = dict(pool.map(one, keys))
     summary = summarise(rows, references)
@@ -178,7 +205,7 @@ def main() -> None:
             f"{q} {e[q]['mean']:.4g}+-{e[q]['sd'] or 0:.2g}"
             + (f" (x{e[q]['over_paper_size']:.2f})" if e[q]["over_paper_size"] else "")
             for q in QUANTITIES), flush=True)
-    record = {"bond_model": args.bond_model, "contact_release": args.release,
+    record = {"finished_only": args.finished_only, "bond_model": args.bond_model, "contact_release": args.release,
               "genesis_porosity": args.genesis_porosity, "loading": "density scaling 2, fast start x2",
               "packer": "liggghts", "seeds": args.seeds,
               "references": {f"H{h:g}": ref for h, ref in references.items()},
