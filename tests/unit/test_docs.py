@@ -214,3 +214,16 @@ def test_no_file_tells_the_project_work_history():
             if HISTORY.search(line):
                 found.append(f"{name}:{number}: {line.strip()}")
     assert not found, "\n".join(found)
+
+
+def test_committed_records_name_no_path_of_the_machine_that_made_them():
+    """Records and docs say DIR or a repository path, never where a run happened to live."""
+    tracked = subprocess.run(["git", "ls-files", "docs", "campaigns", "README.md"], cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout.split()
+    machine = re.compile(r"(?<![\w.])/(?:work|tmp|root|home)/[\w.-]+")
+    found = []
+    for name in tracked:
+        path = ROOT / name
+        if path.suffix in {".json", ".csv", ".md", ".toml", ".txt", ".html"} and path.is_file():
+            found += [f"{name}: {m}" for m in machine.findall(path.read_text(errors="replace"))]
+    assert not found, found[:10]
