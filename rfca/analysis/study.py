@@ -279,20 +279,32 @@ def against_paper(fits: dict, paper: dict, df: pd.DataFrame | None = None) -> pd
                 add(f"E_MPa at H = {h:g}, sigma3 = {s3:g} MPa", "Eq. 4", at(rel["params"]), ci,
                     at(theirs["params"]))
     if df is not None:
-        done = df[df["test"] != "tension"] if "test" in df.columns else df
         for peak in paper.get("peaks", []):
-            at = done[np.isclose(done["fine_fraction"], peak["fine_fraction"])
-                      & np.isclose(done["sigma3_MPa"], peak["sigma3_MPa"])]["peak_MPa"]
+            at = _peaks_per_specimen(df, peak["fine_fraction"], peak["sigma3_MPa"])
             if at.empty:
                 continue
             n, mean = len(at), float(at.mean())
             half = (stats.t.ppf(0.975, n - 1) * float(at.std(ddof=1)) / math.sqrt(n)
                     if n > 1 else math.nan)
             add(f"peak_MPa at H = {peak['fine_fraction']:g}, sigma3 = {peak['sigma3_MPa']:g} MPa "
-                f"({n} seeds)", peak.get("source", "Fig. 9"), mean, (mean - half, mean + half),
-                peak["peak_MPa"])
+                f"({n} {'specimen' if n == 1 else 'specimens'})", peak.get("source", "Fig. 9"),
+                mean, (mean - half, mean + half), peak["peak_MPa"])
     return pd.DataFrame(rows, columns=["item", "paper_source", "rfca", "rfca_lo95", "rfca_hi95",
                                        "paper", "ratio", "paper_inside_95"])
+
+
+def _peaks_per_specimen(df: pd.DataFrame, h: float, s3: float) -> pd.Series:
+    """The peak of each specimen (seed) at (H, sigma3): its UCT where the table has one at
+    sigma3 = 0 (the paper's unconfined peaks are UCTs), else its triaxial test; a specimen
+    tested twice there counts once, at its mean."""
+    at = df[np.isclose(df["fine_fraction"], h) & np.isclose(df["sigma3_MPa"], s3)]
+    if "test" in at.columns:
+        at = at[at["test"] != "tension"]
+        if s3 == 0 and (at["test"] == "uct").any():
+            at = at[at["test"] == "uct"]
+    if "seed" not in at.columns:
+        return at["peak_MPa"].reset_index(drop=True)
+    return at.groupby("seed")["peak_MPa"].mean()
 
 
 def replicate_scatter(df: pd.DataFrame, quantities: tuple[str, ...] = ("peak_MPa", "E_MPa"),

@@ -389,7 +389,7 @@ def test_a_matrix_from_the_papers_relations_agrees_with_the_paper_side_by_side()
     # Table 5 per H: the specimens' c at H = 0.4 is Eq. 7's 0.461, the paper's point 0.459
     assert table.loc["c_MPa at H = 0.4", "rfca"] == pytest.approx(0.461, rel=0.1)
     assert table.loc["E_MPa at H = 0.7, sigma3 = 0 MPa", "paper"] == pytest.approx(437.9, abs=0.1)
-    peak = table.loc["peak_MPa at H = 0.1, sigma3 = 0 MPa (6 seeds)"]
+    peak = table.loc["peak_MPa at H = 0.1, sigma3 = 0 MPa (6 specimens)"]
     assert peak["paper"] == 1.15 and peak["rfca_lo95"] < peak["rfca"] < peak["rfca_hi95"]
 
 
@@ -403,3 +403,17 @@ def test_a_cohesion_half_again_the_papers_is_told_apart_from_it():
     # without a bootstrap the fit's own intervals stand in, and say so by being finite
     plain = study.against_paper(study.fit_results(results), _paper_relations()).set_index("item")
     assert np.isfinite(plain.loc["c_MPa slope", ["rfca_lo95", "rfca_hi95"]].astype(float)).all()
+
+
+def test_a_paper_peak_is_compared_per_specimen_from_its_uct_not_per_row():
+    rows = [dict(seed=s, fine_fraction=0.1, sigma3_MPa=0.0, test=t, peak_MPa=v)
+            for s, t, v in ((1, "uct", 1.0), (1, "triaxial", 3.0), (2, "uct", 1.2),
+                            (2, "tension", 0.2), (3, "uct", 1.1))]
+    rows.append(dict(seed=1, fine_fraction=0.1, sigma3_MPa=0.8, test="triaxial", peak_MPa=4.5))
+    fits = {"mohr_coulomb": [], "relations": {}}
+    table = study.against_paper(fits, _paper_relations(), pd.DataFrame(rows)).set_index("item")
+    unconfined = table.loc["peak_MPa at H = 0.1, sigma3 = 0 MPa (3 specimens)"]
+    # the UCTs 1.0, 1.2, 1.1 (not the biaxial 3.0 nor the tension): 1.1 +- 0.25, holding 1.15
+    assert unconfined["rfca"] == pytest.approx(1.1) and unconfined["paper_inside_95"] is True
+    one = table.loc["peak_MPa at H = 0.1, sigma3 = 0.8 MPa (1 specimen)"]
+    assert one["rfca"] == 4.5 and one["paper_inside_95"] is None
