@@ -72,7 +72,7 @@ def test_bad_specimen_values_name_the_field_and_range(field, value):
 
 
 def test_unknown_profile_lists_choices():
-    with pytest.raises(InputError, match="tiny, quick, paper"):
+    with pytest.raises(InputError, match="tiny, quick, study, paper"):
         specimen.profile("huge")
 
 
