@@ -153,10 +153,21 @@ def seed_bootstrap(df: pd.DataFrame, fits: dict, n_replicates: int, rng_seed: in
     return out
 
 
+def _unconfined(df: pd.DataFrame) -> pd.DataFrame:
+    """The unconfined peaks: the UCTs where the table has them (the paper's unconfined peaks are
+    UCTs), else the tests at sigma3 = 0; never a tension test."""
+    at = df[np.isclose(df["sigma3_MPa"], 0.0)]
+    if "test" in at.columns:
+        at = at[at["test"] != "tension"]
+        if (at["test"] == "uct").any():
+            at = at[at["test"] == "uct"]
+    return at
+
+
 def _ucs_slope(df: pd.DataFrame) -> float:
-    """dUCS/dH (MPa per unit H): the least-squares slope of the peaks at sigma3 = 0 over H; NaN
-    on fewer than two H values."""
-    uct = df[df["sigma3_MPa"] == 0]
+    """dUCS/dH (MPa per unit H): the least-squares slope of the unconfined peaks over H; NaN on
+    fewer than two H values."""
+    uct = _unconfined(df)
     if uct["fine_fraction"].nunique() < 2:
         return math.nan
     return float(np.polyfit(uct["fine_fraction"].to_numpy(float), uct["peak_MPa"].to_numpy(float),
@@ -294,14 +305,12 @@ def against_paper(fits: dict, paper: dict, df: pd.DataFrame | None = None) -> pd
 
 
 def _peaks_per_specimen(df: pd.DataFrame, h: float, s3: float) -> pd.Series:
-    """The peak of each specimen (seed) at (H, sigma3): its UCT where the table has one at
-    sigma3 = 0 (the paper's unconfined peaks are UCTs), else its triaxial test; a specimen
-    tested twice there counts once, at its mean."""
-    at = df[np.isclose(df["fine_fraction"], h) & np.isclose(df["sigma3_MPa"], s3)]
+    """The peak of each specimen (seed) at (H, sigma3), unconfined ones as `_unconfined` picks
+    them; a specimen tested twice there counts once, at its mean."""
+    at = _unconfined(df) if s3 == 0 else df[np.isclose(df["sigma3_MPa"], s3)]
+    at = at[np.isclose(at["fine_fraction"], h)]
     if "test" in at.columns:
         at = at[at["test"] != "tension"]
-        if s3 == 0 and (at["test"] == "uct").any():
-            at = at[at["test"] == "uct"]
     if "seed" not in at.columns:
         return at["peak_MPa"].reset_index(drop=True)
     return at.groupby("seed")["peak_MPa"].mean()
