@@ -67,21 +67,23 @@ def interior_porosity(particles: pd.DataFrame, margin_mm: float = INTERIOR_MARGI
     return 1.0 - float(np.mean(solid))
 
 
+def _table(run_dir: Path, name: str) -> Path | None:
+    """A run's table, or its archive's gzipped copy; None when the run has neither."""
+    return next((p for p in (run_dir / name, run_dir / f"{name}.gz") if p.exists()), None)
+
+
 def measure(run_dir: Path) -> dict:
     """The compared quantities of one finished UCT, from a run directory or its archive."""
     result = json.loads((run_dir / "result.json").read_text())
     summary = json.loads((run_dir / "summary.json").read_text())
-    name = next((n for n in ("contacts_s0.5MPa.csv", "contacts_s0.5MPa.csv.gz")
-                 if (run_dir / n).exists()), None)   # an archive keeps its tables gzipped
-    at_half = (contacts.coordination_number(pd.read_csv(run_dir / name), result["n_particles"])
-               if name else float("nan"))   # a specimen weaker than 0.5 MPa has no such table
+    at_half = _table(run_dir, "contacts_s0.5MPa.csv")   # none if weaker than 0.5 MPa
     return {"peak_MPa": result["peak_MPa"], "E_MPa": result["E_MPa"],
             "E_gauge_MPa": result["E_gauge_MPa"], "porosity": result["porosity"],
-            "porosity_interior": interior_porosity(pd.read_csv(
-                run_dir / next(n for n in ("particles.csv", "particles.csv.gz")
-                               if (run_dir / n).exists()))),
-            "coordination_at_0.5MPa": at_half, "n_particles": result["n_particles"],
-            "height_mm": summary["height_m"] * 1e3}
+            "porosity_interior": interior_porosity(pd.read_csv(_table(run_dir, "particles.csv"))),
+            "coordination_at_0.5MPa": (contacts.coordination_number(pd.read_csv(at_half),
+                                                                    result["n_particles"])
+                                       if at_half else float("nan")),
+            "n_particles": result["n_particles"], "height_mm": summary["height_m"] * 1e3}
 
 
 def reference_point(run_dir: Path) -> tuple[float, dict]:
