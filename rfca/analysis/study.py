@@ -307,10 +307,8 @@ def against_paper(fits: dict, paper: dict, df: pd.DataFrame | None = None) -> pd
 def _peaks_per_specimen(df: pd.DataFrame, h: float, s3: float) -> pd.Series:
     """The peak of each specimen (seed) at (H, sigma3), unconfined ones as `_unconfined` picks
     them; a specimen tested twice there counts once, at its mean."""
-    at = _unconfined(df) if s3 == 0 else df[np.isclose(df["sigma3_MPa"], s3)]
+    at = _unconfined(df) if s3 == 0 else df[np.isclose(df["sigma3_MPa"], s3)]   # no tension
     at = at[np.isclose(at["fine_fraction"], h)]
-    if "test" in at.columns:
-        at = at[at["test"] != "tension"]
     if "seed" not in at.columns:
         return at["peak_MPa"].reset_index(drop=True)
     return at.groupby("seed")["peak_MPa"].mean()

@@ -14,7 +14,7 @@ import pandas as pd
 
 from .. import __version__, measured, specimen
 from ..analysis import contacts as contact_stats, cracks as crack_stats, study
-from ..design import PAPER_FITS
+from ..design import PAPER_FITS, load_fits
 from ..engines.base import TEMPLATES
 from ..errors import InputError, ParseError
 from ..materials import Material
@@ -237,7 +237,7 @@ def build(campaign_dir: Path, lab_csv: Path | None = None,
         tables.append(_table_block(pd.DataFrame(mc), "mohr_coulomb", out,
                                    "Mohr-Coulomb fits per H (like Table 5), with standard errors; "
                                    "an H whose fit cannot be trusted shows the reason instead"))
-    beside = study.against_paper(fits, json.loads(PAPER_FITS.read_text()), done)
+    beside = study.against_paper(fits, load_fits(PAPER_FITS)[0], done)
     if not beside.empty:
         tables.append(_table_block(beside, "against_paper", out,
                                    "rfca's fits beside the paper's PFC2D ones (Table 5, Table 4 "
