@@ -13,11 +13,14 @@ the small specimens differ in size alone.
 
     .venv/bin/python bench/scale_study.py [--widths 16 25] [--fine-factors 3 2 1.5]
         [-H 0.1 0.4 0.7] [--seeds 3] [--bond-model parallel] [--release]
-        [--genesis-porosity P] [--workers 1] [--specimen-cache DIR]
+        [--genesis-porosity P] [--workers 1] [--specimen-cache DIR] [--compare-with F.json]
         [--reference DIR ...] [--workdir DIR] [--out F.json] [--figure F.png]
 
 Runs go cheapest first; with ``--workdir`` a rerun reuses the finished ones, so an interrupted
-study resumes, and ``--finished-only`` records those finished so far without running more. Per (width, factor, H): the seed mean, sample sd and n of each quantity, and its
+study resumes, and ``--finished-only`` records those finished so far without running more.
+Differences are tested against the seeds' scatter (Welch's t): each group against the narrowest
+width and the lowest H at its other settings, and with ``--compare-with`` against the same group
+of another study's record. Per (width, factor, H): the seed mean, sample sd and n of each quantity, and its
 ratio to the reference at that H where one is given.
 """
 from __future__ import annotations
@@ -30,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 from scipy.spatial import cKDTree
 
 from rfca import runner, specimen
@@ -39,6 +43,7 @@ from rfca.runspec import LoadingSpec, RunSpec
 
 QUANTITIES = ("peak_MPa", "E_MPa", "E_gauge_MPa", "porosity", "porosity_interior",
               "coordination_at_0.5MPa", "n_particles", "height_mm")
+COMPARED = ("peak_MPa", "E_MPa", "E_gauge_MPa", "coordination_at_0.5MPa")   # tested over seeds
 INTERIOR_MARGIN_MM = 5.0   # two coarse diameters: the interior leaves out the skin along every side
 PAPER = specimen.profile("paper")
 
@@ -109,7 +114,38 @@ def summarise(rows: dict, references: dict[float, dict]) -> dict:
                         "n": int(len(ok)),
                         "over_paper_size": mean / ref if ref else None}
         out[f"w{w:g}:f{f:g}:H{h:g}"] = {"width_mm": w, "fine_factor": f, "H": h, **entry}
+    # differences tested against the seeds' scatter: each group against the narrowest width and
+    # against the lowest H run with it, Welch's t on the seeds
+    for (w, f, h), group in groups.items():
+        entry = out[f"w{w:g}:f{f:g}:H{h:g}"]
+        w0 = min(k[0] for k in groups if k[1:] == (f, h))
+        h0 = min(k[2] for k in groups if k[:2] == (w, f))
+        for label, other in ((f"welch_p_vs_width_{w0:g}", (w0, f, h)),
+                             (f"welch_p_vs_H_{h0:g}", (w, f, h0))):
+            if other != (w, f, h):
+                entry[label] = {q: welch_p(group, groups[other], q) for q in COMPARED}
     return out
+
+
+def welch_p(a: list[dict], b: list[dict], q: str) -> float | None:
+    """Welch's t-test p of quantity ``q`` between two groups of seeds (None below 2 each)."""
+    x, y = (np.array([r[q] for r in g], dtype=float) for g in (a, b))
+    x, y = x[np.isfinite(x)], y[np.isfinite(y)]
+    return (float(stats.ttest_ind(x, y, equal_var=False).pvalue)
+            if len(x) > 1 and len(y) > 1 else None)
+
+
+def against_record(rows: dict, record: dict) -> dict:
+    """Welch's p of each group against the same (width, factor, H) in another study's record
+    (its per-run values), e.g. a denser genesis against the packings as packed."""
+    theirs: dict[str, list[dict]] = {}
+    for key, row in record["per_run"].items():
+        theirs.setdefault(key.rsplit(":seed", 1)[0], []).append(row)
+    ours: dict[str, list[dict]] = {}
+    for (w, f, h, _), row in rows.items():
+        ours.setdefault(f"w{w:g}:f{f:g}:H{h:g}", []).append(row)
+    return {label: {q: welch_p(group, theirs[label], q) for q in COMPARED}
+            for label, group in ours.items() if label in theirs}
 
 
 def figure(summary: dict, references: dict[float, dict], path: Path) -> None:
@@ -160,6 +196,8 @@ def main() -> None:
     parser.add_argument("--genesis-porosity", type=float, default=0.0,
                         help="compress each packing to this porosity before bonding (0: as packed)")
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--compare-with", default=None,
+                        help="another study's JSON record: Welch p of each group against its own")
     parser.add_argument("--reference", nargs="*", default=[],
                         help="paper-size runs (run directories or archives) to compare with")
     parser.add_argument("--workdir", default=None, help="keep the runs here (a rerun reuses them)")
@@ -213,6 +251,10 @@ def main() -> None:
               "references": {f"H{h:g}": ref for h, ref in references.items()},
               "per_run": {f"w{w:g}:f{f:g}:H{h:g}:seed{s}": row for (w, f, h, s), row in rows.items()},
               "summary": summary}
+    if args.compare_with:
+        record["welch_p_vs_record"] = {
+            "record": Path(args.compare_with).name,
+            "groups": against_record(rows, json.loads(Path(args.compare_with).read_text()))}
     if args.out:
         Path(args.out).write_text(json.dumps(record, indent=1) + "\n")
         print(f"wrote {args.out}")
