@@ -196,7 +196,7 @@ def _run(args: argparse.Namespace) -> int:
         loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
                               **{k: v for k, v in optional.items() if v is not None})
         run_spec = RunSpec(specimen=_specimen_spec(args), loading=loading,
-                           options=_model_options(args.option),
+                           options=model_options(args.option),
                            timeout_s=args.timeout, test_threads=args.threads)
     result = runner.run(run_spec, Path(args.out), progress=_progress(),
                         specimen_dir=Path(args.specimen) if args.specimen else None)
@@ -210,7 +210,7 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _model_options(texts: list[str]) -> ModelOptions:
+def model_options(texts: list[str]) -> ModelOptions:
     """--option KEY=VALUE texts as ModelOptions, each value read as a TOML value (a bare word
     as a string), checked as a campaign's [options] section is."""
     from . import campaign as campaign_file

@@ -727,7 +727,8 @@ class Diagnosis:
         for name, value in point["parameters"].items():
             sections.setdefault(numeric_parameter(name), {})[name] = value
         effect = next(e for e in p.effects if e.name == point["effect"])
-        sections.setdefault("options", {}).update(effect.override(point["effect_value"]))
+        sections.setdefault("options", {}).update(effect.override(point["effect_value"],
+                                                                  p.base.options))
         header = (f"# Diagnosed by rfca {__version__} (rfca diagnose; diagnosis.json beside this "
                   f"file):\n# the base campaign with {effect.name} and the base parameters fitted "
                   "with it, run at every measured condition and seed.\n")
@@ -750,6 +751,14 @@ def problem_from(measured_path: Path, base: Campaign, effects: str | None, param
     positive(data, "a diagnosis compares relative gaps")
     parameters = parameters_from(params, base, data)
     chosen = select(effects)
+    for e in chosen:   # an effect the base's options cannot take is refused before any run
+        try:
+            e.options(e.probe, base.options)
+        except InputError as exc:
+            raise InputError("--effects", e.name, f"effects the base campaign's [options] can "
+                             f"take: with {e.name} there, {exc.field} = {exc.value!r} is refused "
+                             f"(allowed: {exc.allowed}); set it in the base campaign or leave "
+                             f"{e.name} out of --effects") from None
     keys = {k for e in chosen for k in e.keys}
     clash = [q.name for q in parameters if q.name in keys]
     if clash:

@@ -71,8 +71,9 @@ class Effect:
         lo, hi, _ = OPTION_RANGES[self.key]
         return lo, hi
 
-    def override(self, value: float) -> dict[str, object]:
-        """The [options] entries that set the effect to ``value`` (checked by ModelOptions)."""
+    def override(self, value: float, base: ModelOptions | None = None) -> dict[str, object]:
+        """The [options] entries that set the effect to ``value`` (checked by ModelOptions on
+        ``base``, default the default options: an effect may need another option of the base)."""
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(self.key, value, "a number", f"effect {self.name}")
         if self.switch is None:
@@ -81,12 +82,12 @@ class Effect:
             entries = {self.switch: False}
         else:
             entries = {self.switch: True, self.key: float(value)}
-        ModelOptions(**entries)   # a clear InputError naming the key and its range
+        replace(base or ModelOptions(), **entries)   # a clear InputError naming the key and its range
         return entries
 
     def options(self, value: float, base: ModelOptions | None = None) -> ModelOptions:
         """``base`` (default: the default options) with the effect set to ``value``."""
-        return replace(base or ModelOptions(), **self.override(value))
+        return replace(base or ModelOptions(), **self.override(value, base))
 
     def value(self, options: ModelOptions) -> float:
         """The effect's knob in ``options`` (its off value when a switch is off)."""
@@ -135,8 +136,10 @@ EFFECTS: tuple[Effect, ...] = (
                   "Labuz & Bridell 1993, lubricated platens in rock compression tests); the paper "
                   "does not say how its platens were treated, so 0 (frictionless) to atan 0.6"),
     Effect("rolling_resistance",
-           "A moment at every disc contact, bonded or not, resists rolling as angular grains "
-           "do; it is limited to rolling_strength * R * Fn.",
+           "A moment at the disc contacts resists rolling as angular grains do; it is limited "
+           "to rolling_strength * R * Fn. With the parallel bond it acts at the contacts "
+           "without a bond and where a bond broke (an intact bond bends by its own moment); "
+           "with the cohesive bond at every contact, bonded or not.",
            "rolling_strength", 0.0, (0.02, 0.5), "", probe=0.2, switch="rolling_resistance",
            physical=(0.0, 0.5),
            source="no direct measurement: etaRoll is the normal force's lever arm over the "
@@ -197,10 +200,12 @@ EFFECTS: tuple[Effect, ...] = (
                   "1.9-2.8 g/cm3, while the compacted packing's own porosity barely moves with H "
                   "(0.162 to 0.164 on tiny, H = 0.3 to 0.7): a slope of 0 or below; a prior, "
                   "Gaussian tails of the regression's standard error 0.017 beyond the range",
-           caveat="Denser than the compacted packing means overlaps, which the bonds take "
-                  "stress-free but which push the discs apart again once a bond breaks in "
-                  "tension (its pair returns as a fresh contact): a denser tiny specimen fails "
-                  "earlier and weaker (docs/mapping.md)."),
+           caveat="Denser than the compacted packing means overlaps. The parallel bond needs "
+                  "contact_release = true with it, or its linear contacts keep the overlaps' "
+                  "force and break the bonds before loading; released, a denser quick specimen "
+                  "is stronger and stiffer (docs/parallel-bond.md). The cohesive bond takes "
+                  "them stress-free, but they push the discs apart again once a bond breaks in "
+                  "tension: a denser tiny specimen fails earlier and weaker."),
 )
 BY_NAME: dict[str, Effect] = {e.name: e for e in EFFECTS}
 

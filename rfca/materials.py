@@ -11,9 +11,11 @@ from .errors import InputError
 from .specimen import REFERENCE_FINE_FRACTION
 
 BOND_AREA_LAWS = ("pfc2d", "yade")
-# "cohesive": YADE's CohFrictPhys bond (breaks on its normal or shear force over its area, no
-# moment); "parallel": PFC's linear parallel bond (a bending moment in the tensile criterion, the
-# linear contact in parallel acting in compression only; docs/parallel-bond.md).
+# "parallel" (the default): PFC's linear parallel bond (a bending moment in the tensile criterion,
+# the linear contact in parallel acting in compression only; docs/parallel-bond.md): at paper size,
+# H = 0.1, it gives 1.63 MPa and 388 MPa at the platens against PFC2D's 1.15 and Eq. 4's 378, where
+# "cohesive", YADE's CohFrictPhys bond (breaks on its normal or shear force over its area, no
+# moment), gives 2.54 and 435 (docs/mapping.md).
 BOND_MODELS = ("cohesive", "parallel")
 
 
@@ -80,7 +82,7 @@ class ModelOptions:
     """Physical effects as named switches and knobs (rfca/effects.py lists them with their
     physics, off values and plausible ranges; docs/mapping.md says how each reaches the deck)."""
 
-    bond_model: str = "cohesive"          # BOND_MODELS: YADE's cohesive bond or PFC's parallel bond
+    bond_model: str = "parallel"          # BOND_MODELS: PFC's parallel bond or YADE's cohesive bond
     bond_moment_factor: float = 1.0       # parallel bond: beta of sigma = F/A + beta |M| R / I
     bond_radius_multiplier: float = 1.0   # parallel bond: lambda, bond radius = lambda min(R1, R2)
     contact_release: bool = False         # parallel bond: no force locked in at bonding (PFC's reference gap)
@@ -115,6 +117,15 @@ class ModelOptions:
         zero_or_in_range("bond_strength_weibull_modulus", self.bond_strength_weibull_modulus,
                          "every bond at the nominal strength")
         zero_or_in_range("genesis_porosity", self.genesis_porosity, "the packing as compacted")
+        if (self.bond_model == "parallel" and not self.contact_release
+                and (self.genesis_porosity != 0 or self.porosity_slope_per_H != 0)):
+            # the compression's overlaps would stay in the linear contacts as force: on a tiny
+            # H = 0.7 specimen at slope -0.1, 933 of 938 bonds broke before loading
+            raise InputError("contact_release", self.contact_release, "true with bond_model = "
+                             "'parallel' and a compression before bonding (genesis_porosity "
+                             f"{self.genesis_porosity:g}, porosity_slope_per_H "
+                             f"{self.porosity_slope_per_H:g}): the linear contacts would keep the "
+                             "force of the overlaps it makes and break the bonds before loading")
 
     def to_dict(self) -> dict:
         return asdict(self)

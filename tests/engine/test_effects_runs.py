@@ -45,10 +45,13 @@ RUNS = {
     "rolling_0.3": _run(0.7, FULL, rolling_resistance=True, rolling_strength=0.3),
     "weibull_3": _run(0.7, SHORT, bond_strength_weibull_modulus=3.0),
     "binder_1_H0.1": _run(0.1, SHORT, binder_dilution_exponent=1.0),
-    "base_H0.3": _run(0.3, SHORT),
-    "binder_1_H0.3": _run(0.3, SHORT, binder_dilution_exponent=1.0, porosity_slope_per_H=0.1),
-    "denser": _run(0.7, SHORT, porosity_slope_per_H=-0.1),
-    "looser": _run(0.7, SHORT, porosity_slope_per_H=0.1),
+    # density by H compresses or expands before bonding: the parallel bond's contacts released
+    "base_H0.3": _run(0.3, SHORT, contact_release=True),
+    "binder_1_H0.3": _run(0.3, SHORT, binder_dilution_exponent=1.0, porosity_slope_per_H=0.1,
+                          contact_release=True),
+    "released": _run(0.7, SHORT, contact_release=True),
+    "denser": _run(0.7, SHORT, porosity_slope_per_H=-0.1, contact_release=True),
+    "looser": _run(0.7, SHORT, porosity_slope_per_H=0.1, contact_release=True),
     "platen_40": RunSpec(specimen=specimen.profile("tiny").specimen(0.7, seed=1),
                          loading=LoadingSpec(test="triaxial", sigma3_MPa=0.2,
                                              max_axial_strain=0.002),
@@ -87,13 +90,15 @@ def effect_record(run_dir: Path) -> dict:
     return json.loads((run_dir / "summary.json").read_text())["effects"]
 
 
-def test_the_base_run_has_nominal_bonds_frictionless_walls_and_no_moments(effect_runs):
+def test_the_base_run_has_nominal_bonds_frictionless_walls_and_moments_in_bonds_only(effect_runs):
     b = bonds(effect_runs["base"])
     assert np.allclose(b["tensile_strength_MPa"], NOMINAL_TENSILE, rtol=1e-12)
     assert np.allclose(b["cohesion_MPa"], NOMINAL_COHESION, rtol=1e-12)
     record = effect_record(effect_runs["base"])
     assert record["wall_friction_deg"]["top"] == [0.0]
-    assert record["moment_contacts"] == {"bonded": 0, "unbonded": 0}
+    # the default parallel bond carries its bending moment; a contact without a bond resists no rolling
+    assert ModelOptions().bond_model == "parallel"
+    assert record["moment_contacts"]["bonded"] > 0 and record["moment_contacts"]["unbonded"] == 0
 
 
 def test_an_h_dependent_effect_at_the_reference_h_reproduces_the_base_run_exactly(effect_runs):
@@ -147,18 +152,19 @@ def test_weibull_bond_strengths_have_the_nominal_mean_the_modulus_spread_and_are
 
 
 def test_density_by_h_changes_the_porosity_by_the_slope_times_h_minus_0_3(effect_runs):
-    base = result(effect_runs["base"])
+    base = result(effect_runs["released"])
     for name, change in (("denser", -0.04), ("looser", 0.04)):
         assert result(effect_runs[name])["porosity"] == pytest.approx(base["porosity"] + change,
                                                                         abs=1e-9)
-    # a denser mix has more bonds per disc, a looser one fewer, and both start stable: hardly a
-    # bond breaks (a mould that pre-stressed them would break many at once), and the load at the
-    # short run's end is near the base run's at that strain
-    n = {k: result(effect_runs[k])["n_bonds_initial"] for k in ("denser", "base", "looser")}
-    assert n["denser"] > n["base"] > n["looser"]
-    curve = pd.read_csv(effect_runs["base"] / "curve.csv")
+    # a denser mix has more bonds per disc, a looser one fewer, and both start stable: nothing is
+    # locked in, hardly a bond breaks (a mould that pre-stressed them would break many at once),
+    # and the load at the short run's end is near the released base run's at that strain
+    n = {k: result(effect_runs[k])["n_bonds_initial"] for k in ("denser", "released", "looser")}
+    assert n["denser"] > n["released"] > n["looser"]
+    curve = pd.read_csv(effect_runs["released"] / "curve.csv")
     for name in ("denser", "looser"):
         run = result(effect_runs[name])
+        assert abs(run["locked_in_stress_MPa"]) < 1e-9
         at_base = np.interp(run["axial_strain_at_peak"], curve["axial_strain"], curve["deviator_MPa"])
         assert run["n_bonds_broken"] <= 0.01 * run["n_bonds_initial"]
         assert 0.7 < run["peak_MPa"] / at_base < 1.3
@@ -169,11 +175,13 @@ def test_fine_stiffness_stiffens_a_fine_rich_specimen(effect_runs):
     assert result(effect_runs["fine_stiffness_2"])["E_MPa"] > 1.15 * result(effect_runs["base"])["E_MPa"]
 
 
-def test_rolling_resistance_puts_moments_at_bonded_and_unbonded_contacts(effect_runs):
+def test_rolling_resistance_puts_moments_at_unbonded_contacts_too(effect_runs):
     record = effect_record(effect_runs["rolling_0.3"])
     assert record["moment_contacts"]["bonded"] > 0 and record["moment_contacts"]["unbonded"] > 0
-    # a 53% stronger specimen seen: resisting rolling stiffens the force chains
-    assert result(effect_runs["rolling_0.3"])["peak_MPa"] > 1.15 * result(effect_runs["base"])["peak_MPa"]
+    assert effect_record(effect_runs["base"])["moment_contacts"]["unbonded"] == 0
+    # no peak is asserted: with the parallel bond an intact bond already bends by its own moment,
+    # and the tiny UCT peak moved by 0.1% (0.963 against 0.962 MPa; 53% with the cohesive bond,
+    # whose bonds have no moment of their own)
 
 
 def test_platen_friction_acts_on_platens_and_lateral_walls_above_the_grain_friction(effect_runs):

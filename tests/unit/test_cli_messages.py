@@ -107,7 +107,7 @@ def test_a_refused_path_or_name_names_its_flag(command, flag, value, tmp_path, c
     ("bond_model=glue", "--option bond_model", "one of cohesive, parallel"),
     ("bond_gap=1.0", "--option bond_gap", "one of the keys bond_model"),
     ("bond_gap_factor=5", "--option bond_gap_factor", "a number in [1, 1.5]"),
-    ("contact_release=true", "--option contact_release", "false with bond_model = 'cohesive'"),
+    ("bond_area_law=yade", "--option bond_area_law", "'pfc2d' with bond_model = 'parallel'"),
     ("no-equals-sign", "--option", "KEY=VALUE")])
 def test_a_refused_model_option_names_its_key_and_range(value, named, allowed, tmp_path, capsys):
     out = tmp_path / "out"
@@ -119,8 +119,8 @@ def test_a_refused_model_option_names_its_key_and_range(value, named, allowed, t
 
 
 def test_model_options_read_as_a_campaigns_options_section():
-    options = cli._model_options(["bond_model=parallel", "bond_gap_factor=1.0",
+    options = cli.model_options(["bond_model=parallel", "bond_gap_factor=1.0",
                                   "contact_release=true", "genesis_porosity = 0.1"])
     assert (options.bond_model, options.bond_gap_factor, options.contact_release,
             options.genesis_porosity) == ("parallel", 1.0, True, 0.1)
-    assert cli._model_options([]) == cli.ModelOptions()
+    assert cli.model_options([]) == cli.ModelOptions()

@@ -213,6 +213,13 @@ def test_bad_inputs_are_refused_before_any_run(tmp_path, base):
     pd.read_csv(f).query("fine_fraction == 0.3 and test == 'uct'").to_csv(one_h, index=False)
     with pytest.raises(InputError, match="3 or more conditions and 2 or more H"):
         diagnose.problem_from(one_h, base, None, None, 4)
+    # density by H compresses before bonding: on the parallel bond only with the contacts released
+    from dataclasses import replace
+    parallel = replace(base, options=replace(base.options, bond_model="parallel"))
+    with pytest.raises(InputError, match="--effects = 'density_by_H'.*contact_release = False"):
+        diagnose.problem_from(f, parallel, None, None, 4)
+    released = replace(parallel, options=replace(parallel.options, contact_release=True))
+    assert diagnose.problem_from(f, released, None, None, 4).effects == effects.EFFECTS
     problem = diagnose.problem_from(f, base, None, None, 4)
     with pytest.raises(InputError, match="--budget-runs.*at least"):
         diagnose.Diagnosis(problem, tmp_path / "d").run(budget_runs=10, say=lambda _: None)

@@ -42,10 +42,17 @@ def test_the_library_holds_the_issue_table_with_its_names_keys_and_off_values():
         assert off_options[keys[0]] == off   # the switch (rolling) or the knob itself
 
 
+def base_for(e: effects.Effect) -> ModelOptions:
+    """The default options, with the contacts released for an effect that compresses before
+    parallel bonding (density by H)."""
+    return ModelOptions(contact_release="porosity_slope_per_H" in e.keys)
+
+
 @pytest.mark.parametrize("e", effects.EFFECTS, ids=lambda e: e.name)
 def test_every_effect_is_a_numeric_knob_whose_off_value_is_the_base_model(e):
-    assert e.options(e.off) == ModelOptions()
-    assert e.value(ModelOptions()) == e.off
+    base = base_for(e)
+    assert e.options(e.off, base) == base
+    assert e.value(base) == e.off
     assert set(e.keys) <= {f.name for f in fields(ModelOptions)}
     lo, hi = e.plausible
     a_lo, a_hi = e.allowed
@@ -55,10 +62,10 @@ def test_every_effect_is_a_numeric_knob_whose_off_value_is_the_base_model(e):
     assert e.tests and set(e.tests) <= {"uct", "triaxial", "tension"}
     assert e.physics.endswith(".") and e.unit is not None
     for value in (lo, 0.5 * (lo + hi), hi):   # the whole plausible range is accepted
-        options = e.options(value)
+        options = e.options(value, base)
         assert e.value(options) == pytest.approx(value)
         if value != e.off:
-            assert options != ModelOptions()
+            assert options != base
         # the diagnosis' coordinate maps back to the value, and grows away from the off value
         assert e.at_strength(e.strength(value)) == pytest.approx(value)
 
@@ -170,11 +177,25 @@ def test_options_out_of_range_are_refused_with_the_allowed_range(key, value, all
     assert err.value.field == key and allowed in err.value.allowed
 
 
+def test_a_compression_before_parallel_bonding_is_refused_unless_the_contacts_are_released():
+    for key, value in (("genesis_porosity", 0.13), ("porosity_slope_per_H", -0.1)):
+        with pytest.raises(InputError) as err:
+            ModelOptions(**{key: value})
+        assert err.value.field == "contact_release" and key in err.value.allowed
+        assert ModelOptions(**{key: value}, contact_release=True).contact_release
+        assert getattr(ModelOptions(**{key: value}, bond_model="cohesive"), key) == value
+    density = effects.effect("density_by_H")
+    with pytest.raises(InputError, match="contact_release"):
+        density.options(-0.1)
+    released = ModelOptions(contact_release=True)
+    assert density.options(-0.1, released) == replace(released, porosity_slope_per_H=-0.1)
+
+
 def test_contact_release_is_refused_without_the_parallel_bond_whose_contact_it_releases():
     with pytest.raises(InputError) as err:
-        ModelOptions(contact_release=True)
+        ModelOptions(bond_model="cohesive", contact_release=True)
     assert err.value.field == "contact_release" and "bond_model = 'cohesive'" in err.value.allowed
-    assert ModelOptions(bond_model="parallel", contact_release=True).contact_release
+    assert ModelOptions(contact_release=True).contact_release   # the default parallel bond
 
 
 def test_a_campaign_file_names_the_options_key_it_refuses(tmp_path):
@@ -185,7 +206,7 @@ def test_a_campaign_file_names_the_options_key_it_refuses(tmp_path):
 
 
 def test_density_by_h_changes_the_porosity_by_the_slope_times_h_minus_its_reference():
-    options = ModelOptions(porosity_slope_per_H=-0.1)
+    options = ModelOptions(porosity_slope_per_H=-0.1, contact_release=True)
     assert options.porosity_change(0.3) == 0.0 and ModelOptions().porosity_change(0.7) == 0.0
     assert options.porosity_change(0.7) == pytest.approx(-0.04)
     assert options.porosity_change(0.1) == pytest.approx(0.02)
@@ -222,12 +243,13 @@ def test_every_effect_reaches_the_test_deck_and_none_the_packing():
     spec = specimen.profile("tiny").specimen(0.7, seed=3)
     loose = specimen.loose_layers(spec)
     base_packing = engine.specimen_params(spec, Material(), ModelOptions(), loose)
-    base_test = engine.test_params(RunSpec(specimen=spec, loading=LoadingSpec(test="uct")))
     for e in effects.EFFECTS:
-        options = e.options(e.plausible[1])
+        options = e.options(e.plausible[1], base_for(e))
         run = RunSpec(specimen=spec, loading=LoadingSpec(test="uct"), options=options)
         assert engine.specimen_params(spec, Material(), options, loose) == base_packing, e.name
-        changed = {k for k, v in engine.test_params(run).items() if base_test[k] != v}
+        base_run = RunSpec(specimen=spec, loading=LoadingSpec(test="uct"), options=base_for(e))
+        base_params = engine.test_params(base_run)
+        changed = {k for k, v in engine.test_params(run).items() if base_params[k] != v}
         assert changed, e.name
     params = engine.test_params(RunSpec(specimen=spec, loading=LoadingSpec(test="uct"),
                                         options=ModelOptions(bond_strength_weibull_modulus=4.0)))

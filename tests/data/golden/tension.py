@@ -16,7 +16,7 @@ P = {
     'bond_cohesion_Pa': 1500000.0,
     'bond_gap_factor': 1.15,
     'bond_kn_over_ks': 1.2,
-    'bond_model': 'cohesive',
+    'bond_model': 'parallel',
     'bond_modulus_Pa': 296000000.0,
     'bond_moment_factor': 1.0,
     'bond_radius_multiplier': 1.0,
