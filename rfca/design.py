@@ -265,15 +265,80 @@ def load_fits(path: Path) -> tuple[dict, Path]:
     return fits, file
 
 
+def _per_h_prediction(name: str, points: list[tuple[float, float, float]], dof: int | None,
+                      why: str, uncertainty: str) -> Prediction:
+    """A quantity measured at each H, as (H, value, standard error) points, linearly interpolated
+    between them; its draws are the points drawn independently from their normal errors (seeded
+    by the name) and interpolated the same way."""
+    hs, values, ses = (np.array(v, float) for v in zip(*sorted(points)))
+    draws = (np.random.default_rng(zlib.crc32(name.encode())).standard_normal((N_DRAWS, hs.size))
+             * ses + values)
+
+    def samples(h: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(h, hs, d) for d in draws])
+
+    info = {"form": "per-H measurements, linearly interpolated between the H measured",
+            "why": why, "points": [[float(h), float(v), float(e)] for h, v, e in zip(hs, values, ses)],
+            "uncertainty": uncertainty, "fitted_H_range": [float(hs[0]), float(hs[-1])]}
+    return Prediction(name, (float(hs[0]), float(hs[-1])), lambda h: np.interp(h, hs, values),
+                      samples, dof, info)
+
+
+def measured_per_h(fits: dict, name: str, sigma3_MPa: float, why: str
+                   ) -> tuple[Prediction | None, str]:
+    """Where rfca fit withheld a relation: the quantity at the H it was measured at, with its
+    uncertainty over the seeds, or None and the reason there is none. c and phi come from the
+    per-H Mohr-Coulomb fits (their seed-bootstrap 95% intervals as +-1.96 se where fits.json has
+    them, else the fits' standard errors); E from the seeds' mean at each H at the design's
+    sigma3, a level the campaign measured."""
+    if name == "E_MPa":
+        if "E_per_condition" not in fits:
+            return None, f"{why}; fits.json holds no E per condition (rerun rfca fit to record it)"
+        rows = [r for r in fits["E_per_condition"]
+                if math.isclose(r["sigma3_MPa"], sigma3_MPa, abs_tol=1e-9)]
+        if not rows:
+            levels = sorted({r["sigma3_MPa"] for r in fits["E_per_condition"]})
+            return None, (f"{why}; no E measured at sigma3 = {sigma3_MPa:g} MPa to design from "
+                          f"(measured at {', '.join(f'{v:g}' for v in levels)} MPa)")
+        if any(r["E_MPa_se"] is None for r in rows):
+            return None, f"{why}; one run per H at sigma3 = {sigma3_MPa:g} MPa gives E no uncertainty"
+        points = [(r["fine_fraction"], r["E_MPa"], r["E_MPa_se"]) for r in rows]
+        dof = min(r["n_runs"] for r in rows) - 1
+        uncertainty = "standard error of the mean over the seeds at each H"
+    else:
+        intervals = {r["fine_fraction"]: r.get(f"{name}_ci95") for r in
+                     fits.get("seed_bootstrap", {}).get("mohr_coulomb", [])}
+        rows = [r for r in fits["mohr_coulomb"] if "error" not in r]
+        boot = bool(rows) and all(intervals.get(r["fine_fraction"]) for r in rows)
+        points = [(r["fine_fraction"], r[name],
+                   (intervals[r["fine_fraction"]][1] - intervals[r["fine_fraction"]][0])
+                   / (2 * 1.959964) if boot else r[f"{name}_se"]) for r in rows]
+        dof = None if boot else min(r["n_points"] for r in rows) - 2
+        uncertainty = ("the per-H seed bootstrap's 95% interval as +-1.96 se" if boot
+                       else "the per-H Mohr-Coulomb fits' standard errors")
+    if len(points) < 2 or not all(math.isfinite(e) and e >= 0 for _, _, e in points):
+        return None, f"{why}; fewer than 2 H measured with an uncertainty to design from"
+    return _per_h_prediction(name, points, dof, why, uncertainty), ""
+
+
 def fitted_predictions(fits: dict, where: str, sigma3_MPa: float
                        ) -> tuple[dict[str, Prediction], dict[str, str]]:
-    """Predictions of E, c and phi from fits.json, and the reasons for the relations that
-    rfca fit withheld (an untrusted fit has no coefficients to design with)."""
+    """Predictions of E, c and phi from fits.json, and the reasons for those it cannot give. A
+    relation rfca fit withheld (an untrusted fit has no coefficients to design with) is replaced
+    by the quantity measured at each H (measured_per_h), which says so."""
     preds, withheld = {}, {}
     for name in FITTED:
         rel = fits["relations"][name]
         if "error" in rel:
-            withheld[name] = f"the relation was withheld by rfca fit ({rel['error']})"
+            why = f"the relation was withheld by rfca fit ({rel['error']})"
+            if "mohr_coulomb" in fits:
+                pred, reason = measured_per_h(fits, name, sigma3_MPa, why)
+            else:
+                pred, reason = None, why
+            if pred is None:
+                withheld[name] = reason
+            else:
+                preds[name] = pred
             continue
         h_range = _fitted_range(rel, fits, "fine_fraction")
         if h_range is None:

@@ -92,6 +92,8 @@ def _point_fits(df: pd.DataFrame, detail: bool) -> dict:
     data = {"c_MPa": good, "phi_deg": good}
     if "E_MPa" in df.columns:
         data["E_MPa"] = df.dropna(subset=["E_MPa"])
+        if detail:
+            fits["E_per_condition"] = _e_per_condition(data["E_MPa"])
     for quantity, table in data.items():
         form = relations.FORMS[relations.DEFAULT_FORMS[quantity]]
         try:
@@ -105,6 +107,19 @@ def _point_fits(df: pd.DataFrame, detail: bool) -> dict:
             warnings.append(f"{quantity} ({form.name}): {exc}")
             fits["relations"][quantity] = {"form": form.name, "error": str(exc)}
     return fits
+
+
+def _e_per_condition(df: pd.DataFrame) -> list[dict]:
+    """E at each (H, sigma3): the mean over the runs (seeds), their sd and the standard error of
+    the mean (None from one run): what a design reads where the E relation is withheld."""
+    rows = []
+    for (h, s3), g in df.groupby(["fine_fraction", "sigma3_MPa"]):
+        e = g["E_MPa"].to_numpy(float)
+        sd = float(np.std(e, ddof=1)) if e.size > 1 else None
+        rows.append({"fine_fraction": float(h), "sigma3_MPa": float(s3), "E_MPa": float(e.mean()),
+                     "E_MPa_sd": sd, "E_MPa_se": None if sd is None else sd / math.sqrt(e.size),
+                     "n_runs": int(e.size)})
+    return rows
 
 
 MIN_BOOTSTRAP_SEEDS = 3
@@ -128,22 +143,24 @@ def seed_bootstrap(df: pd.DataFrame, fits: dict, n_replicates: int, rng_seed: in
     rng = np.random.default_rng(rng_seed)
     seeds = np.sort(df["seed"].unique())
     by_seed = {s: df[df["seed"] == s] for s in seeds}
-    replicates, ucs_slopes = [], []
+    replicates, drawn_slopes = [], []
     for _ in range(n_replicates):
         drawn = rng.choice(seeds, size=len(seeds), replace=True)
         resample = pd.concat([by_seed[s] for s in drawn])
         replicates.append(_point_fits(resample, detail=False))
-        ucs_slopes.append(_ucs_slope(resample))
+        drawn_slopes.append(_slopes(resample, replicates[-1]))
     out = {"n_replicates": int(n_replicates), "n_seeds": int(len(seeds)), "seed": int(rng_seed),
            "method": "percentile intervals over specimens (seeds) resampled with replacement",
-           "mohr_coulomb": _mohr_coulomb_intervals(fits, replicates), "relations": {}}
-    slope = _ucs_slope(df)
-    if math.isfinite(slope):
-        drawn_slopes = np.array(ucs_slopes)
-        out["ucs_slope_per_H"] = {
-            "value": slope, "ci95": _ci95(drawn_slopes),
-            "p_sign": min(1.0, 2.0 * float(np.mean(np.sign(drawn_slopes) != np.sign(slope)))),
-            "method": "least-squares slope of the unconfined peaks over H"}
+           "mohr_coulomb": _mohr_coulomb_intervals(fits, replicates), "relations": {},
+           "slopes_per_H": {}}
+    for quantity, slope in _slopes(df, fits).items():
+        drawn = np.array([d[quantity] for d in drawn_slopes], float)
+        drawn = drawn[np.isfinite(drawn)]
+        if math.isfinite(slope) and drawn.size:
+            out["slopes_per_H"][quantity] = {
+                "value": slope, "ci95": _ci95(drawn),
+                "p_sign": min(1.0, 2.0 * float(np.mean(np.sign(drawn) != np.sign(slope)))),
+                "n_fitted": int(drawn.size), "method": SLOPE_METHODS[quantity]}
     for quantity, rel in fits["relations"].items():
         if "error" in rel:
             continue
@@ -164,14 +181,34 @@ def _unconfined(df: pd.DataFrame) -> pd.DataFrame:
     return at
 
 
-def _ucs_slope(df: pd.DataFrame) -> float:
-    """dUCS/dH (MPa per unit H): the least-squares slope of the unconfined peaks over H; NaN on
-    fewer than two H values."""
+SLOPE_METHODS = {
+    "ucs_MPa": "least-squares slope of the unconfined peaks over H",
+    "E_MPa": "H coefficient of the plane E = b0 + b1 H + b2 sigma3 over every run",
+    "c_MPa": "least-squares slope of the per-H Mohr-Coulomb c over H",
+    "phi_deg": "least-squares slope of the per-H Mohr-Coulomb phi over H"}
+
+
+def _line_slope(x: np.ndarray, y: np.ndarray) -> float:
+    return float(np.polyfit(x, y, 1)[0]) if np.unique(x).size >= 2 else math.nan
+
+
+def _slopes(df: pd.DataFrame, point_fits: dict) -> dict[str, float]:
+    """The trends over H whatever the relations' forms (per unit H; NaN on fewer than two H):
+    dUCS/dH from the unconfined peaks, dE/dH from a plane in H and sigma3 over every run, dc/dH
+    and dphi/dH from the per-H Mohr-Coulomb fits."""
     uct = _unconfined(df)
-    if uct["fine_fraction"].nunique() < 2:
-        return math.nan
-    return float(np.polyfit(uct["fine_fraction"].to_numpy(float), uct["peak_MPa"].to_numpy(float),
-                            1)[0])
+    out = {"ucs_MPa": _line_slope(uct["fine_fraction"].to_numpy(float),
+                                  uct["peak_MPa"].to_numpy(float))}
+    runs = df.dropna(subset=["E_MPa"]) if "E_MPa" in df.columns else df.iloc[:0]
+    out["E_MPa"] = math.nan
+    if runs["fine_fraction"].nunique() >= 2:
+        A = np.column_stack([np.ones(len(runs)), runs["fine_fraction"], runs["sigma3_MPa"]])
+        out["E_MPa"] = float(np.linalg.lstsq(A, runs["E_MPa"].to_numpy(float), rcond=None)[0][1])
+    good = [r for r in point_fits["mohr_coulomb"] if "error" not in r]
+    h = np.array([r["fine_fraction"] for r in good], float)
+    for q in ("c_MPa", "phi_deg"):
+        out[q] = _line_slope(h, np.array([r[q] for r in good], float))
+    return out
 
 
 def _ci95(values) -> list[float]:
@@ -376,10 +413,10 @@ def summary_text(fits: dict) -> str:
             lines.append(f"  {quantity}: {ci}; mean slope over H {m['value']:.4g} "
                          f"[{m['ci95'][0]:.4g}, {m['ci95'][1]:.4g}], sign p = {m['p_sign']:.3f}"
                          f" ({b['n_failed']} of {boot['n_replicates']} resamples not fitted)")
-        if "ucs_slope_per_H" in boot:
-            u = boot["ucs_slope_per_H"]
-            lines.append(f"  dUCS/dH {u['value']:.4g} MPa [{u['ci95'][0]:.4g}, {u['ci95'][1]:.4g}], "
-                         f"sign p = {u['p_sign']:.3f}")
+        units = {"ucs_MPa": "MPa", "E_MPa": "MPa", "c_MPa": "MPa", "phi_deg": "deg"}
+        for q, u in boot.get("slopes_per_H", {}).items():
+            lines.append(f"  d{q.split('_')[0]}/dH {u['value']:.4g} {units[q]} [{u['ci95'][0]:.4g}, "
+                         f"{u['ci95'][1]:.4g}], sign p = {u['p_sign']:.3f} ({u['method']})")
     if fits["warnings"]:
         lines.append("Warnings:")
         lines.extend(f"  - {w}" for w in fits["warnings"])

@@ -336,8 +336,13 @@ def test_a_seed_bootstrap_brackets_the_relations_the_specimens_came_from():
     # E rises with H (Eq. 4), and the seeds say so with confidence
     assert e["mean_slope_per_H"]["value"] > 0 and e["mean_slope_per_H"]["p_sign"] < 0.05
     # so does the UCS: sigma_c of c = 0.15 + 0.3 H, phi = 30 + 10 H has the slope 1.34 MPa over H
-    ucs = boot["ucs_slope_per_H"]
+    slopes = boot["slopes_per_H"]
+    ucs = slopes["ucs_MPa"]
     assert ucs["ci95"][0] < 1.34 < ucs["ci95"][1] and ucs["p_sign"] < 0.05
+    # the form-free trends hold the truths of c = 0.15 + 0.3 H and phi = 30 + 10 H, and E rises
+    assert slopes["c_MPa"]["ci95"][0] < 0.3 < slopes["c_MPa"]["ci95"][1]
+    assert slopes["phi_deg"]["ci95"][0] < 10.0 < slopes["phi_deg"]["ci95"][1]
+    assert all(slopes[q]["p_sign"] < 0.05 and slopes[q]["value"] > 0 for q in slopes)
     assert {r["fine_fraction"] for r in boot["mohr_coulomb"]} == {0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7}
     again = study.fit_results(_seeded_results(6), bootstrap=30, bootstrap_seed=3)
     assert again["seed_bootstrap"] == boot                 # the same seed, the same intervals

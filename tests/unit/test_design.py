@@ -193,15 +193,56 @@ def test_a_band_wider_than_the_tolerance_is_uncertain_not_met(tmp_path):
     assert r["intervals_plausible"]["c_MPa"]
 
 
-def test_withheld_relations_are_not_assessed():
-    # the quick campaign's fits withhold E(H, sigma3) and c(H) (R2 below 0.8)
+def _withheld_fits(tmp_path: Path) -> Path:
+    """fits.json whose E and c relations rfca fit withheld, with the per-H measurements beside
+    them: c rising 0.2 -> 0.5 MPa over H = 0.1-0.7 (se 0.02), E 300 -> 420 MPa at sigma3 = 0
+    (3 seeds, se 10), phi's relation trusted (the paper's)."""
+    paper = json.loads(PAPER_FITS.read_text())
+    hs = [0.1, 0.3, 0.5, 0.7]
+    fits = {"mohr_coulomb": [{"fine_fraction": h, "c_MPa": 0.2 + 0.5 * h - 0.05, "c_MPa_se": 0.02,
+                              "phi_deg": 40.0, "phi_deg_se": 1.0, "n_points": 15} for h in hs],
+            "E_per_condition": [{"fine_fraction": h, "sigma3_MPa": s3, "E_MPa": 300.0 + 200 * h - 20,
+                                 "E_MPa_sd": 17.3, "E_MPa_se": 10.0, "n_runs": 3}
+                                for h in hs for s3 in (0.0, 0.4)],
+            "relations": {"E_MPa": {"form": "eq4", "error": "untrusted fit: R2 = 0.515 < 0.8"},
+                          "c_MPa": {"form": "linear_c_MPa", "error": "untrusted fit: R2 = 0.675 < 0.8"},
+                          "phi_deg": paper["relations"]["phi_deg"]}}
+    path = tmp_path / "fits.json"
+    path.write_text(json.dumps(fits))
+    return path
+
+
+def test_a_withheld_relation_is_designed_from_the_quantity_measured_at_each_h(tmp_path):
+    fits = json.loads(_withheld_fits(tmp_path).read_text())
+    preds, withheld = design.fitted_predictions(fits, "fits.json", 0.0)
+    assert not withheld
+    e, c = preds["E_MPa"], preds["c_MPa"]
+    assert e.H_range == c.H_range == (0.1, 0.7)
+    mean, sd = c.mean_sd(np.array([0.3, 0.4]))
+    assert mean == pytest.approx([0.30, 0.35])       # the measured value, then midway
+    assert sd[0] == pytest.approx(0.02, rel=0.05)      # its standard error at a measured H
+    assert sd[1] == pytest.approx(0.02 / math.sqrt(2), rel=0.05)   # the mean of two independent
+    assert e.mean_sd(np.array([0.5]))[0] == pytest.approx([380.0]) and e.dof == 2
+    assert "withheld" in e.source["why"] and "per-H" in e.source["form"]
+    r = design.run(make(fits=tmp_path))
+    assert r["verdicts"]["E_MPa"] != "not_assessed" and r["verdicts"]["c_MPa"] != "not_assessed"
+    assert r["recipe"] is not None   # a design (here a compromise: c is far above its target)
+    # E at a confinement the campaign did not measure is not invented
+    _, withheld = design.fitted_predictions(fits, "fits.json", 0.2)
+    assert "no E measured at sigma3 = 0.2 MPa" in withheld["E_MPa"]
+
+
+def test_a_withheld_relation_without_per_condition_measurements_is_not_assessed_and_says_why():
+    # the quick campaign's fits withhold E(H, sigma3) and c(H) (R2 below 0.8); one seed and no
+    # E per condition in its fits.json: c from its per-H fits, E not assessed
     withheld = [name for name, rel in json.loads(QUICK_FITS.read_text())["relations"].items()
                 if "error" in rel]
     assert {"E_MPa", "c_MPa"} <= set(withheld)
     r = design.run(make(fits=QUICK_FITS.parent))
-    for name in withheld:
-        assert r["verdicts"][name] == "not_assessed"
-        assert "withheld" in r["verdict_details"][name]
+    assert r["verdicts"]["E_MPa"] == "not_assessed"
+    assert "withheld" in r["verdict_details"]["E_MPa"] and "rerun rfca fit" in r["verdict_details"]["E_MPa"]
+    assert r["verdicts"]["c_MPa"] != "not_assessed"
+    assert r["relations"]["c_MPa"]["uncertainty"] == "the per-H Mohr-Coulomb fits' standard errors"
     assert r["verdicts"]["unit_weight_kN_m3"] == "met"
     assert r["chosen_H"] is None and r["recipe"] is None and r["feasible_H"] is None
 
