@@ -312,8 +312,9 @@ def measured_per_h(fits: dict, name: str, sigma3_MPa: float, why: str
         boot = bool(rows) and all(intervals.get(r["fine_fraction"]) for r in rows)
         points = [(r["fine_fraction"], r[name],
                    (intervals[r["fine_fraction"]][1] - intervals[r["fine_fraction"]][0])
-                   / (2 * 1.959964) if boot else r[f"{name}_se"]) for r in rows]
-        dof = None if boot else min(r["n_points"] for r in rows) - 2
+                   / (2 * 1.959964) if boot else r.get(f"{name}_se", math.nan)) for r in rows]
+        n = min((r.get("n_points", 0) for r in rows), default=0)
+        dof = None if boot or n <= 2 else n - 2
         uncertainty = ("the per-H seed bootstrap's 95% interval as +-1.96 se" if boot
                        else "the per-H Mohr-Coulomb fits' standard errors")
     if len(points) < 2 or not all(math.isfinite(e) and e >= 0 for _, _, e in points):
