@@ -186,9 +186,11 @@ def parameter_draws(name: str, params: np.ndarray, cov: np.ndarray, n: int = N_D
 
 def _relation_prediction(name: str, rel: dict, where: str, sigma3_MPa: float,
                          H_range: tuple[float, float], to_variable=lambda h: h,
-                         scale: float = 1.0, source: dict | None = None) -> Prediction:
+                         scale: float = 1.0, source: dict | None = None,
+                         bootstrap: dict | None = None) -> Prediction:
     """A fitted relation of fits.json as a Prediction over the DEM's H. Its uncertainty is
-    propagated by evaluating the relation over parameter sets drawn with the fit's covariance
+    propagated by evaluating the relation over parameter sets: the seed bootstrap's refits
+    where fits.json holds them (``bootstrap``), else sets drawn with the fit's covariance
     (first-order propagation underestimates Eq. 4's band where exp(H / a2) is curved)."""
     form = relations.FORMS.get(rel.get("form"))
     if form is None:
@@ -199,17 +201,26 @@ def _relation_prediction(name: str, rel: dict, where: str, sigma3_MPa: float,
         raise InputError(f"relations.{name}.params", sorted(rel.get("params", {})),
                          f"the parameters {', '.join(form.params)} of {form.name}", where)
     params = np.array([rel["params"][p] for p in form.params], float)
-    cov, uncertainty = _covariance(rel, form, name, where)
 
     def evaluate(h: np.ndarray, p) -> np.ndarray:
         x = to_variable(h)
         X = (x,) if len(form.variables) == 1 else (x, np.full_like(x, sigma3_MPa))
         return scale * form.func(X, *p)
 
-    draws = parameter_draws(name, params, cov) if cov is not None else None
     n = rel.get("n_points")
-    # residual degrees of freedom of the band; a file may state them (a parameter held fixed)
-    dof = rel.get("dof") or (int(n) - len(form.params) if n and int(n) > len(form.params) else None)
+    boot = np.asarray((bootstrap or {}).get("params_draws", []), float)
+    if boot.ndim == 2 and boot.shape[0] >= 2 and boot.shape[1] == len(form.params):
+        # the specimens as replicates: each seed resample's refit, not a normal approximation
+        # (Eq. 4's a2 sits in an exponent, where the fit's covariance draws run wild)
+        draws = [boot[:, [j]] for j in range(boot.shape[1])]
+        uncertainty = f"the seed bootstrap's {boot.shape[0]} refits propagated"
+        dof = None
+    else:
+        cov, uncertainty = _covariance(rel, form, name, where)
+        draws = parameter_draws(name, params, cov) if cov is not None else None
+        # residual degrees of freedom of the band; a file may state them (a parameter held fixed)
+        dof = rel.get("dof") or (int(n) - len(form.params) if n and int(n) > len(form.params)
+                                 else None)
     info = {"form": form.name, "equation": form.equation, "params": rel["params"],
             "R2": rel.get("R2"), "n_points": n, "uncertainty": uncertainty,
             "fitted_H_range": list(H_range), **(source or {})}
@@ -303,19 +314,27 @@ def measured_per_h(fits: dict, name: str, sigma3_MPa: float, why: str
         if any(r["E_MPa_se"] is None for r in rows):
             return None, f"{why}; one run per H at sigma3 = {sigma3_MPa:g} MPa gives E no uncertainty"
         points = [(r["fine_fraction"], r["E_MPa"], r["E_MPa_se"]) for r in rows]
-        dof = min(r["n_runs"] for r in rows) - 1
-        uncertainty = "standard error of the mean over the seeds at each H"
+        dof = min(r.get("n_specimens", r["n_runs"]) for r in rows) - 1
+        uncertainty = "standard error of the mean over the specimens (seeds) at each H"
     else:
         intervals = {r["fine_fraction"]: r.get(f"{name}_ci95") for r in
                      fits.get("seed_bootstrap", {}).get("mohr_coulomb", [])}
         rows = [r for r in fits["mohr_coulomb"] if "error" not in r]
         boot = bool(rows) and all(intervals.get(r["fine_fraction"]) for r in rows)
-        points = [(r["fine_fraction"], r[name],
-                   (intervals[r["fine_fraction"]][1] - intervals[r["fine_fraction"]][0])
-                   / (2 * 1.959964) if boot else r.get(f"{name}_se", math.nan)) for r in rows]
+
+        def se(r: dict) -> float:
+            fitted = r.get(f"{name}_se", math.nan)
+            if not boot:
+                return fitted
+            lo, hi = intervals[r["fine_fraction"]]
+            # the larger: a bootstrap over 3 seeds has 10 distinct resamples and can run narrow
+            return max(fitted, (hi - lo) / (2 * 1.959964))
+
+        points = [(r["fine_fraction"], r[name], se(r)) for r in rows]
         n = min((r.get("n_points", 0) for r in rows), default=0)
-        dof = None if boot or n <= 2 else n - 2
-        uncertainty = ("the per-H seed bootstrap's 95% interval as +-1.96 se" if boot
+        dof = None if n <= 2 else n - 2
+        uncertainty = ("the larger of the per-H Mohr-Coulomb fit's standard error and its seed "
+                       "bootstrap's 95% interval over +-1.96" if boot
                        else "the per-H Mohr-Coulomb fits' standard errors")
     if len(points) < 2 or not all(math.isfinite(e) and e >= 0 for _, _, e in points):
         return None, f"{why}; fewer than 2 H measured with an uncertainty to design from"
@@ -351,7 +370,9 @@ def fitted_predictions(fits: dict, where: str, sigma3_MPa: float
             if s3 is not None and not s3[0] - 1e-12 <= sigma3_MPa <= s3[1] + 1e-12:
                 raise InputError("sigma3_MPa", sigma3_MPa, f"a confining stress inside the range "
                                  f"E was fitted over, [{s3[0]:g}, {s3[1]:g}] MPa", where)
-        preds[name] = _relation_prediction(name, rel, where, sigma3_MPa, tuple(h_range))
+        preds[name] = _relation_prediction(
+            name, rel, where, sigma3_MPa, tuple(h_range),
+            bootstrap=fits.get("seed_bootstrap", {}).get("relations", {}).get(name))
     return preds, withheld
 
 

@@ -90,10 +90,15 @@ def _point_fits(df: pd.DataFrame, detail: bool) -> dict:
     fits = {"mohr_coulomb": per_h, "relations": {}, "warnings": warnings}
     good = pd.DataFrame([r for r in per_h if "error" not in r])
     data = {"c_MPa": good, "phi_deg": good}
-    if "E_MPa" in df.columns:
-        data["E_MPa"] = df.dropna(subset=["E_MPa"])
+    runs = df.dropna(subset=["E_MPa"]) if "E_MPa" in df.columns else None
+    if runs is not None:
+        # E(H, sigma3) is a relation of the mean response: fitted to the means over specimens,
+        # as c and phi are to the per-H fits; the specimens' own scatter is the bootstrap's
+        data["E_MPa"] = _e_per_condition(runs)
         if detail:
-            fits["E_per_condition"] = _e_per_condition(data["E_MPa"])
+            fits["E_per_condition"] = [{k: (None if isinstance(v, float) and math.isnan(v) else v)
+                                        for k, v in row.items()}
+                                       for row in data["E_MPa"].to_dict("records")]
     for quantity, table in data.items():
         form = relations.FORMS[relations.DEFAULT_FORMS[quantity]]
         try:
@@ -101,7 +106,10 @@ def _point_fits(df: pd.DataFrame, detail: bool) -> dict:
                 raise UntrustedFit("no trusted points to fit")
             X = tuple(table[v].to_numpy(float) for v in form.variables)
             rel = relations.fit(form.name, X, table[quantity].to_numpy(float), detail=detail)
-            fits["relations"][quantity] = _trusted(rel.to_dict(), rel.R2, f"{quantity} {form.name}",
+            fitted = rel.to_dict()
+            if quantity == "E_MPa":
+                fitted.update(_over_runs(form, rel, runs))
+            fits["relations"][quantity] = _trusted(fitted, rel.R2, f"{quantity} {form.name}",
                                                    warnings)
         except UntrustedFit as exc:
             warnings.append(f"{quantity} ({form.name}): {exc}")
@@ -109,17 +117,34 @@ def _point_fits(df: pd.DataFrame, detail: bool) -> dict:
     return fits
 
 
-def _e_per_condition(df: pd.DataFrame) -> list[dict]:
-    """E at each (H, sigma3): the mean over the runs (seeds), their sd and the standard error of
-    the mean (None from one run): what a design reads where the E relation is withheld."""
+def _e_per_condition(df: pd.DataFrame) -> pd.DataFrame:
+    """E at each (H, sigma3) over the specimens: each seed's mean (a UCT and a triaxial test at
+    sigma3 = 0 on one specimen are one replicate), then their mean, sd and the standard error of
+    the mean (NaN from one specimen): what the E relation is fitted to, and what a design reads
+    where that relation is withheld."""
     rows = []
     for (h, s3), g in df.groupby(["fine_fraction", "sigma3_MPa"]):
-        e = g["E_MPa"].to_numpy(float)
-        sd = float(np.std(e, ddof=1)) if e.size > 1 else None
+        e = (g.groupby("seed")["E_MPa"].mean() if "seed" in g.columns else g["E_MPa"]).to_numpy(float)
+        sd = float(np.std(e, ddof=1)) if e.size > 1 else math.nan
         rows.append({"fine_fraction": float(h), "sigma3_MPa": float(s3), "E_MPa": float(e.mean()),
-                     "E_MPa_sd": sd, "E_MPa_se": None if sd is None else sd / math.sqrt(e.size),
-                     "n_runs": int(e.size)})
-    return rows
+                     "E_MPa_sd": sd, "E_MPa_se": sd / math.sqrt(e.size),
+                     "n_runs": int(len(g)), "n_specimens": int(e.size)})
+    return pd.DataFrame(rows)
+
+
+def _over_runs(form: relations.Form, rel: relations.RelationFit, runs: pd.DataFrame) -> dict:
+    """How the relation of the means reads over the single runs: its R2 there, and the most any
+    relation of H and sigma3 could reach (1 - the share of the variance within a condition, the
+    specimens' scatter)."""
+    y = runs["E_MPa"].to_numpy(float)
+    X = tuple(runs[v].to_numpy(float) for v in form.variables)
+    sst = float(np.sum((y - y.mean()) ** 2))
+    within = float(np.sum((y - runs.groupby(["fine_fraction", "sigma3_MPa"])["E_MPa"]
+                           .transform("mean").to_numpy(float)) ** 2))
+    sse = float(np.sum((y - form.func(X, *rel.params.values())) ** 2))
+    return {"fitted_to": "the means over specimens at each (H, sigma3)", "n_runs": int(y.size),
+            "R2_runs": 1.0 - sse / sst if sst > 0 else math.nan,
+            "R2_runs_ceiling": 1.0 - within / sst if sst > 0 else math.nan}
 
 
 MIN_BOOTSTRAP_SEEDS = 3
@@ -246,6 +271,8 @@ def _relation_intervals(rel: dict, draws: list[dict], df: pd.DataFrame, n_replic
         return form.func(X, *(params[p] for p in form.params))
 
     out["params_ci95"] = {p: _ci95([d[p] for d in draws]) for p in form.params}
+    # each resample's refit, in the order of params: what rfca design propagates
+    out["params_draws"] = [[float(d[p]) for p in form.params] for d in draws]
     out["band_95"] = []
     curves = {s3: np.array([predict(d, s3) for d in draws]) for s3 in levels}
     for s3, at_s3 in curves.items():
@@ -396,6 +423,10 @@ def summary_text(fits: dict) -> str:
         params = ", ".join(f"{k} = {v:.4g} ± {rel['params_se'][k]:.2g}" for k, v in rel["params"].items())
         lines.append(f"{quantity}: {rel['equation']}\n  {params}; R2 = {rel['R2']:.3f}, "
                      f"AICc = {rel['AICc']:.1f}")
+        if "R2_runs" in rel:
+            lines.append(f"  fitted to {rel['fitted_to']} ({rel['n_points']}); over the "
+                         f"{rel['n_runs']} runs R2 = {rel['R2_runs']:.3f}, of at most "
+                         f"{rel['R2_runs_ceiling']:.3f} that the specimens' scatter leaves")
         for name, (lo, hi) in rel["intervals_95"].items():
             lines.append(f"  {name} 95% interval: [{lo:.3f}, {hi:.3f}]")
         if rel["simpler_form_as_good"]:
@@ -411,16 +442,23 @@ def summary_text(fits: dict) -> str:
             ci = ", ".join(f"{k} [{lo:.4g}, {hi:.4g}]" for k, (lo, hi) in b["params_ci95"].items())
             m = b["mean_slope_per_H"]
             lines.append(f"  {quantity}: {ci}; mean slope over H {m['value']:.4g} "
-                         f"[{m['ci95'][0]:.4g}, {m['ci95'][1]:.4g}], sign p = {m['p_sign']:.3f}"
+                         f"[{m['ci95'][0]:.4g}, {m['ci95'][1]:.4g}], sign p {_p_text(m['p_sign'], boot)}"
                          f" ({b['n_failed']} of {boot['n_replicates']} resamples not fitted)")
         units = {"ucs_MPa": "MPa", "E_MPa": "MPa", "c_MPa": "MPa", "phi_deg": "deg"}
+        names = {"ucs_MPa": "UCS", "E_MPa": "E", "c_MPa": "c", "phi_deg": "phi"}
         for q, u in boot.get("slopes_per_H", {}).items():
-            lines.append(f"  d{q.split('_')[0]}/dH {u['value']:.4g} {units[q]} [{u['ci95'][0]:.4g}, "
-                         f"{u['ci95'][1]:.4g}], sign p = {u['p_sign']:.3f} ({u['method']})")
+            lines.append(f"  d{names[q]}/dH {u['value']:.4g} {units[q]} [{u['ci95'][0]:.4g}, "
+                         f"{u['ci95'][1]:.4g}], sign p {_p_text(u['p_sign'], boot)} ({u['method']})")
     if fits["warnings"]:
         lines.append("Warnings:")
         lines.extend(f"  - {w}" for w in fits["warnings"])
     return "\n".join(lines)
+
+
+def _p_text(p: float, boot: dict) -> str:
+    """A bootstrap sign p as text: below its resolution 2 / N it reads '< 2/N', not 0."""
+    floor = 2.0 / boot["n_replicates"]
+    return f"< {floor:.2g}" if p < floor else f"= {p:.3f}"
 
 
 def as_json(fits: dict) -> str:

@@ -422,3 +422,19 @@ def test_a_paper_peak_is_compared_per_specimen_from_its_uct_not_per_row():
     assert unconfined["rfca"] == pytest.approx(1.1) and unconfined["paper_inside_95"] is True
     one = table.loc["peak_MPa at H = 0.1, sigma3 = 0.8 MPa (1 specimen)"]
     assert one["rfca"] == 4.5 and one["paper_inside_95"] is None
+
+
+def test_e_of_h_and_sigma3_is_fitted_to_the_means_over_specimens_and_read_over_the_runs():
+    df = _seeded_results(6)                        # E scatters by 2.5% from specimen to specimen
+    e = study.fit_results(df)["relations"]["E_MPa"]
+    assert e["n_points"] == 7 * 4 and e["n_runs"] == len(df)          # one point per condition
+    # the specimens' scatter caps what any relation explains of the single runs; the means
+    # are explained far better, by the relation the specimens came from
+    assert e["R2_runs"] <= e["R2_runs_ceiling"] + 1e-12 < e["R2"]
+    assert e["R2_runs_ceiling"] < 0.9 and e["R2"] > 0.95
+    per = study.fit_results(df)["E_per_condition"]
+    first = df[(df.fine_fraction == 0.1) & (df.sigma3_MPa == 0.0)]
+    row = next(r for r in per if r["fine_fraction"] == 0.1 and r["sigma3_MPa"] == 0.0)
+    assert row["E_MPa"] == pytest.approx(first["E_MPa"].mean())
+    assert row["E_MPa_se"] == pytest.approx(first["E_MPa"].std(ddof=1) / math.sqrt(6))
+    assert row["n_specimens"] == 6

@@ -202,7 +202,7 @@ def _withheld_fits(tmp_path: Path) -> Path:
     fits = {"mohr_coulomb": [{"fine_fraction": h, "c_MPa": 0.2 + 0.5 * h - 0.05, "c_MPa_se": 0.02,
                               "phi_deg": 40.0, "phi_deg_se": 1.0, "n_points": 15} for h in hs],
             "E_per_condition": [{"fine_fraction": h, "sigma3_MPa": s3, "E_MPa": 300.0 + 200 * h - 20,
-                                 "E_MPa_sd": 17.3, "E_MPa_se": 10.0, "n_runs": 3}
+                                 "E_MPa_sd": 17.3, "E_MPa_se": 10.0, "n_runs": 3, "n_specimens": 3}
                                 for h in hs for s3 in (0.0, 0.4)],
             "relations": {"E_MPa": {"form": "eq4", "error": "untrusted fit: R2 = 0.515 < 0.8"},
                           "c_MPa": {"form": "linear_c_MPa", "error": "untrusted fit: R2 = 0.675 < 0.8"},
@@ -383,3 +383,17 @@ def test_cli_bad_input_is_an_error_message_not_a_traceback(tmp_path, capsys):
                      "--geometric-scale", "15"]) == 2
     assert "--phi-deg = 95" in capsys.readouterr().err   # the flag typed, not the field
     assert not (tmp_path / "design.json").exists()
+
+
+def test_a_relation_with_a_seed_bootstrap_carries_the_spread_of_its_refits():
+    from tests.unit.test_analysis import _seeded_results
+    from rfca.analysis import study
+    fits = json.loads(as_json(study.fit_results(_seeded_results(5), bootstrap=40, bootstrap_seed=2)))
+    preds, withheld = design.fitted_predictions(fits, "fits.json", 0.0)
+    assert not withheld
+    e = preds["E_MPa"]
+    assert e.source["uncertainty"] == "the seed bootstrap's 40 refits propagated" and e.dof is None
+    draws = np.array(fits["seed_bootstrap"]["relations"]["E_MPa"]["params_draws"])
+    h = np.array([0.1, 0.4, 0.7])
+    refits = np.array([relations.FORMS["eq4"].func((h, 0.0), *d) for d in draws])
+    assert e.mean_sd(h)[1] == pytest.approx(refits.std(axis=0, ddof=1), rel=1e-9)
