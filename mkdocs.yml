@@ -84,6 +84,7 @@ nav:
       - Specimens: validation/specimens.md
       - Paper-size tests: validation/paper-tests.md
       - Scale study: validation/scale-study.md
+      - The study campaign: validation/study.md
       - Replicates: validation/replicates.md
       - Calibration: validation/calibration.md
       - Diagnosis: validation/diagnosis.md
