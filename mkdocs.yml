@@ -93,6 +93,7 @@ nav:
       - Interrupted runs: validation/resume.md
       - Performance: validation/performance.md
       - The quick campaign: example-quick/README.md
+      - The study campaign: study/README.md
       - The paper-size UCT row: paper-uct/README.md
   - Troubleshooting: troubleshooting.md
   - Changelog: changelog.md

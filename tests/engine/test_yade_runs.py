@@ -64,7 +64,9 @@ def test_the_strain_gauge_gives_one_modulus_in_tension_and_compression(runs):
     assert uct["E_gauge_MPa"] > 1.3 * uct["E_MPa"]         # the platen contacts are compliant
     assert 0.0 < uct["poisson_ratio_gauge"] < 0.5
     curve = pd.read_csv(runs["uct"] / "curve.csv")
-    assert curve["axial_strain_gauge"].iloc[0] == pytest.approx(0.0, abs=1e-6)
+    # the gauge's reference is the loading's start: at the first record (a few steps in) it has
+    # strained from zero by less than the platens have (their contacts are the compliant part)
+    assert 0.0 < curve["axial_strain_gauge"].iloc[0] < curve["axial_strain"].iloc[0] < 1e-5
     assert curve["axial_strain_gauge"].iloc[-1] > 0 > curve["lateral_strain_gauge"].iloc[-1]
 
 
