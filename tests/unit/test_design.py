@@ -232,15 +232,15 @@ def test_a_withheld_relation_is_designed_from_the_quantity_measured_at_each_h(tm
     assert "no E measured at sigma3 = 0.2 MPa" in withheld["E_MPa"]
 
 
-def test_a_withheld_relation_without_per_condition_measurements_is_not_assessed_and_says_why():
-    # the quick campaign's fits withhold E(H, sigma3) and c(H) (R2 below 0.8); one seed and no
-    # E per condition in its fits.json: c from its per-H fits, E not assessed
+def test_a_withheld_relation_without_an_uncertainty_per_h_is_not_assessed_and_says_why():
+    # the quick campaign's fits withhold E(H, sigma3) and c(H) (R2 below 0.8); one seed: c from
+    # its per-H fits, E not assessed (its per-H E has no uncertainty)
     withheld = [name for name, rel in json.loads(QUICK_FITS.read_text())["relations"].items()
                 if "error" in rel]
     assert {"E_MPa", "c_MPa"} <= set(withheld)
     r = design.run(make(fits=QUICK_FITS.parent))
     assert r["verdicts"]["E_MPa"] == "not_assessed"
-    assert "withheld" in r["verdict_details"]["E_MPa"] and "rerun rfca fit" in r["verdict_details"]["E_MPa"]
+    assert "withheld" in r["verdict_details"]["E_MPa"] and "gives E no uncertainty" in r["verdict_details"]["E_MPa"]
     assert r["verdicts"]["c_MPa"] != "not_assessed"
     assert r["relations"]["c_MPa"]["uncertainty"] == "the per-H Mohr-Coulomb fits' standard errors"
     assert r["verdicts"]["unit_weight_kN_m3"] == "met"
