@@ -299,9 +299,9 @@ def measured_per_h(fits: dict, name: str, sigma3_MPa: float, why: str
                    ) -> tuple[Prediction | None, str]:
     """Where rfca fit withheld a relation: the quantity at the H it was measured at, with its
     uncertainty over the seeds, or None and the reason there is none. c and phi come from the
-    per-H Mohr-Coulomb fits (their seed-bootstrap 95% intervals as +-1.96 se where fits.json has
-    them, else the fits' standard errors); E from the seeds' mean at each H at the design's
-    sigma3, a level the campaign measured."""
+    per-H Mohr-Coulomb fits (each standard error the fit's, or its seed-bootstrap 95% interval
+    over +-1.96 where fits.json has one and it is larger); E from the seeds' mean at each H at
+    the design's sigma3, a level the campaign measured."""
     if name == "E_MPa":
         if "E_per_condition" not in fits:
             return None, f"{why}; fits.json holds no E per condition (rerun rfca fit to record it)"
@@ -311,7 +311,7 @@ def measured_per_h(fits: dict, name: str, sigma3_MPa: float, why: str
             levels = sorted({r["sigma3_MPa"] for r in fits["E_per_condition"]})
             return None, (f"{why}; no E measured at sigma3 = {sigma3_MPa:g} MPa to design from "
                           f"(measured at {', '.join(f'{v:g}' for v in levels)} MPa)")
-        if any(r["E_MPa_se"] is None for r in rows):
+        if any(r["E_MPa_se"] is None or math.isnan(r["E_MPa_se"]) for r in rows):
             return None, f"{why}; one run per H at sigma3 = {sigma3_MPa:g} MPa gives E no uncertainty"
         points = [(r["fine_fraction"], r["E_MPa"], r["E_MPa_se"]) for r in rows]
         dof = min(r.get("n_specimens", r["n_runs"]) for r in rows) - 1
@@ -319,7 +319,7 @@ def measured_per_h(fits: dict, name: str, sigma3_MPa: float, why: str
     else:
         intervals = {r["fine_fraction"]: r.get(f"{name}_ci95") for r in
                      fits.get("seed_bootstrap", {}).get("mohr_coulomb", [])}
-        rows = [r for r in fits["mohr_coulomb"] if "error" not in r]
+        rows = [r for r in fits.get("mohr_coulomb", []) if "error" not in r]
         boot = bool(rows) and all(intervals.get(r["fine_fraction"]) for r in rows)
 
         def se(r: dict) -> float:
@@ -350,11 +350,8 @@ def fitted_predictions(fits: dict, where: str, sigma3_MPa: float
     for name in FITTED:
         rel = fits["relations"][name]
         if "error" in rel:
-            why = f"the relation was withheld by rfca fit ({rel['error']})"
-            if "mohr_coulomb" in fits:
-                pred, reason = measured_per_h(fits, name, sigma3_MPa, why)
-            else:
-                pred, reason = None, why
+            pred, reason = measured_per_h(fits, name, sigma3_MPa,
+                                          f"the relation was withheld by rfca fit ({rel['error']})")
             if pred is None:
                 withheld[name] = reason
             else:

@@ -95,10 +95,8 @@ def _point_fits(df: pd.DataFrame, detail: bool) -> dict:
         # E(H, sigma3) is a relation of the mean response: fitted to the means over specimens,
         # as c and phi are to the per-H fits; the specimens' own scatter is the bootstrap's
         data["E_MPa"] = _e_per_condition(runs)
-        if detail:
-            fits["E_per_condition"] = [{k: (None if isinstance(v, float) and math.isnan(v) else v)
-                                        for k, v in row.items()}
-                                       for row in data["E_MPa"].to_dict("records")]
+        if detail:   # as_json writes a NaN (one specimen: no sd) as null
+            fits["E_per_condition"] = data["E_MPa"].to_dict("records")
     for quantity, table in data.items():
         form = relations.FORMS[relations.DEFAULT_FORMS[quantity]]
         try:
@@ -225,10 +223,12 @@ def _slopes(df: pd.DataFrame, point_fits: dict) -> dict[str, float]:
     out = {"ucs_MPa": _line_slope(uct["fine_fraction"].to_numpy(float),
                                   uct["peak_MPa"].to_numpy(float))}
     runs = df.dropna(subset=["E_MPa"]) if "E_MPa" in df.columns else df.iloc[:0]
-    out["E_MPa"] = math.nan
-    if runs["fine_fraction"].nunique() >= 2:
-        A = np.column_stack([np.ones(len(runs)), runs["fine_fraction"], runs["sigma3_MPa"]])
-        out["E_MPa"] = float(np.linalg.lstsq(A, runs["E_MPa"].to_numpy(float), rcond=None)[0][1])
+    try:
+        plane = relations.fit("plane", (runs["fine_fraction"], runs["sigma3_MPa"]), runs["E_MPa"],
+                              detail=False)
+        out["E_MPa"] = plane.params["b1"]
+    except UntrustedFit:
+        out["E_MPa"] = math.nan
     good = [r for r in point_fits["mohr_coulomb"] if "error" not in r]
     h = np.array([r["fine_fraction"] for r in good], float)
     for q in ("c_MPa", "phi_deg"):
