@@ -229,11 +229,6 @@ def select(names: str | Iterable[str] | None = None) -> tuple[Effect, ...]:
     return tuple(e for e in EFFECTS if e.name in chosen)
 
 
-def campaign_override(name: str, value: float) -> dict[str, dict[str, object]]:
-    """The campaign-file sections that switch effect ``name`` to ``value``: {"options": {...}}."""
-    return {"options": effect(name).override(value)}
-
-
 def as_json() -> str:
     return json.dumps([e.to_dict() for e in EFFECTS], indent=1)
 

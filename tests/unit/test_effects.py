@@ -97,8 +97,8 @@ def test_select_keeps_library_order_and_refuses_unknown_names():
         effects.select(" , ")
 
 
-def test_a_campaign_override_is_accepted_by_a_campaign_file():
-    override = effects.campaign_override("fine_bond_strength", 1.5)
+def test_an_effects_override_is_accepted_by_a_campaign_file():
+    override = {"options": effects.effect("fine_bond_strength").override(1.5)}
     assert override == {"options": {"fine_bond_strength_factor": 1.5}}
     camp = campaign.parse({**tomllib.loads(CAMPAIGN), **override})
     assert camp.options == ModelOptions(fine_bond_strength_factor=1.5)
