@@ -58,6 +58,7 @@ SCREEN_STEP = 0.15        # a base parameter's screening step in its unit coordi
 TRUST_STEPS = 2.0         # how many steps (or probe strengths) from the base a fit may go
 POWER = 0.9               # the power at which an effect's smallest detectable size is given
 SIZE_OF_INTEREST = 0.2    # the effect size (largest relative move of a quantity) power is quoted at
+POROSITY_SLOPE_KEY = "porosity_slope_per_H"   # the knob measured densities speak of
 RESULT_FILE, TOML_FILE = "diagnosis.json", "with_effect.toml"
 STAGES = ("base", "screen", "confirm")
 
@@ -121,8 +122,17 @@ class Problem:
         return [campaign.run_spec(test, h, s3, seed, version) for test, h, s3 in conditions
                 if tests is None or test in tests for seed in (seeds or self.seeds)]
 
+    def evidence(self) -> dict[str, dict]:
+        """Measurements of an effect's own knob in the measured data, by effect: the porosity
+        slope per H that a laboratory table's densities imply (rfca.measured), for an effect
+        whose knob is porosity_slope_per_H. The diagnosis fits them as data beside the rows."""
+        slope = self.data.porosity_slope()
+        return {e.name: slope for e in self.effects
+                if slope is not None and e.key == POROSITY_SLOPE_KEY}
+
     def identity(self) -> dict:
         return {"base_campaign": self.base.source, "measured": self.table.to_dict("list"),
+                "evidence": self.evidence(),
                 "parameters": [[p.name, p.lo, p.hi] for p in self.parameters],
                 "effects": [e.name for e in self.effects], "seeds": list(self.seeds),
                 "conversion": self.data.provenance()["conversion"]}
@@ -201,7 +211,8 @@ class Surrogate:
     bounds: tuple[np.ndarray, np.ndarray]
     design_effect: float = 1.0   # chi-square is divided by it (rows on one specimen correlate)
     correlation: np.ndarray | None = None   # rows x rows (row_correlation); None: independent
-    # per column with a prior (Effect.prior_sd): its physical range and its tails' sd in x
+    # per column with a prior: flat on (lo, hi) with Gaussian tails of sd, in x; the physical
+    # range and Effect.prior_sd, or lo = hi for a measurement of the knob (Problem.evidence)
     priors: dict[int, tuple[float, float, float]] = field(default_factory=dict)
 
     def inflation(self, whitened: np.ndarray) -> float:
@@ -354,13 +365,18 @@ def build_surrogate(problem: Problem, base: Observation, params: list[Observatio
     lo = [max(min(-u / s, (1 - u) / s), -TRUST_STEPS) for u, s in zip(u0, steps)]
     hi = [min(max(-u / s, (1 - u) / s), TRUST_STEPS) for u, s in zip(u0, steps)]
     priors = {}
+    evidence = problem.evidence()
     for j, e in enumerate(problem.effects):
         s = [e.strength(v) / e.strength(e.probe) for v in e.plausible] + [0.0]
         lo.append(max(min(s), -TRUST_STEPS))
         hi.append(min(max(s), TRUST_STEPS))
-        if e.prior_sd is not None:   # the physical range and its tails' sd, in x (a prior's
-            # knob is linear, so its sd in x is prior_sd over the probe's strength)
-            unit = abs(e.strength(e.probe))
+        # a prior's or a measurement's knob is linear, so its sd in x is its sd over the
+        # probe's strength
+        unit = abs(e.strength(e.probe))
+        if e.name in evidence:   # measured: a Gaussian about the value, in place of the prior
+            m = e.strength(evidence[e.name]["slope"]) / e.strength(e.probe)
+            priors[len(problem.parameters) + j] = (m, m, evidence[e.name]["se"] / unit)
+        elif e.prior_sd is not None:   # the physical range and its tails' sd, in x
             edges = sorted(e.strength(v) / e.strength(e.probe) for v in e.physical)
             priors[len(problem.parameters) + j] = (*edges, e.prior_sd / unit)
     corr = row_correlation(problem, base.log_values)
@@ -445,6 +461,7 @@ def candidates(problem: Problem, s: Surrogate) -> list[dict]:
             entry.update(value=entry["point"]["effect_value"], interval_95=vals, unit=e.unit,
                          strength=float(x[-1]), strength_sd=sd, physical=list(e.physical),
                          bound=e.bound, prior_penalty=s.prior_penalty(x, cols),
+                         prior_penalty_off=s.prior_penalty(np.zeros(1), cols[-1:]),
                          implausible=e.implausible(entry["point"]["effect_value"]))
         out.append(entry)
     base = out[0]
@@ -457,9 +474,11 @@ def candidates(problem: Problem, s: Surrogate) -> list[dict]:
         # the chi-squares are divided by the design effect; the ratio is judged against the
         # variance of this effect's own signature
         c["variance_inflation"] = s.inflation(left[:, j])
-        # a prior's penalty at the fitted value is paid from the ratio (a penalized likelihood)
+        # a penalized likelihood: the prior's -2 log density at the fitted value is paid from
+        # the ratio, and at the off value (the base) credited to it: 0 for a physical range
+        # holding the off value, the misfit of the measured knob for a measurement
         lr = max(max(base["chi2"] - c["chi2"], 0.0) * s.design_effect / c["variance_inflation"]
-                 - c["prior_penalty"], 0.0)
+                 + c["prior_penalty_off"] - c["prior_penalty"], 0.0)
         p = float(stats.chi2.sf(lr, 1))
         c.update(likelihood_ratio=lr, p_value=p,
                  p_value_corrected=min(1.0, p * len(problem.effects)),
@@ -645,6 +664,7 @@ class Diagnosis:
                        design_effect=surrogate.design_effect,
                        seeds=list(p.seeds), parameters=[q.name for q in p.parameters],
                        effects=[e.name for e in p.effects], measured=p.data.provenance(),
+                       evidence=p.evidence(),
                        gap_base_pct=gap_pct(base.log_mean - surrogate.target),
                        rfca_version=__version__)
         summary = without_nan(summary)
@@ -803,6 +823,9 @@ def summary_text(summary: dict) -> str:
     sig = [d for d in summary["disagreements"] if d["significant"]]
     lines.append(f"  the base campaign: RMS gap {summary['gap_base_pct']:.1f}%, {len(sig)} of "
                  f"{len(summary['disagreements'])} measured rows significantly off")
+    for name, m in summary.get("evidence", {}).items():
+        lines.append(f"  measured for {name}: {POROSITY_SLOPE_KEY} = {m['slope']:.3g} +- "
+                     f"{m['se']:.2g} {m['unit']} ({m['n_mixes']} mixes' densities), fitted as data")
     for c in summary["candidates"][1:]:
         lines.append(f"  {c['effect']:22s} {c['value']:9.4g} {c['unit']:4s} held-out gap "
                      f"{c['held_out_gap_pct']:5.1f}%  score gain {c['score_gain']:+7.1f}  "

@@ -191,15 +191,19 @@ EFFECTS: tuple[Effect, ...] = (
            f"Specimen porosity = the packing's porosity + slope * (H - {H_REF}), set by an affine "
            "compression or expansion before bonding: denser or looser mixes as H grows (the lab "
            "density rises from 2.188 to 2.277 g/cm3 from H = 0.1 to 0.5).",
-           "porosity_slope_per_H", 0.0, (-0.1, 0.1), "per unit H", probe=0.1,
-           physical=(-0.2, 0.0), prior_sd=0.017,
+           "porosity_slope_per_H", 0.0, (-0.2, 0.1), "per unit H", probe=0.1,
+           physical=(-0.2, 0.0), prior_sd=0.013,
            source="Table 1 (Cui et al. 2025): the mix density rises from 2.188 to 2.277 g/cm3 "
-                  "from H = 0.1 to 0.5 at a fixed binder; the porosity it implies falls per unit "
-                  "DEM H by 0.07 +- 0.017 (equal grain densities, as the paper assumes) to 0.21 "
-                  "(fly ash 2.2 g/cm3), and falls for any fly-ash density of ACI 232.2R's "
-                  "1.9-2.8 g/cm3, while the compacted packing's own porosity barely moves with H "
-                  "(0.162 to 0.164 on tiny, H = 0.3 to 0.7): a slope of 0 or below; a prior, "
-                  "Gaussian tails of the regression's standard error 0.017 beyond the range",
+                  "from H = 0.1 to 0.5 at a fixed binder; the porosity of its aggregate skeleton "
+                  "(rfca.mixture.porosity_slope) falls per unit DEM H by 0.059 +- 0.014 with "
+                  "equal grain densities (the paper's assumption), 0.19 +- 0.013 with fly ash at "
+                  "2.2 g/cm3 (rfca's default) and 0.02 to 0.31 over ACI 232.2R's fly-ash "
+                  "densities of 2.8 to 1.9 g/cm3, while the compacted packing's own porosity "
+                  "barely moves with H (0.162 to 0.164 on tiny, H = 0.3 to 0.7): a slope of 0 "
+                  "or below, down to the knob's allowed -0.2 (fly ash of about 2.2 g/cm3 or "
+                  "denser); a prior, Gaussian tails of the regression's standard error 0.013 "
+                  "beyond the range. Measured data with densities at 3 or more H measure the "
+                  "slope itself: a diagnosis then fits it as data (docs/methods.md)",
            caveat="Denser than the compacted packing means overlaps. The parallel bond needs "
                   "contact_release = true with it, or its linear contacts keep the overlaps' "
                   "force and break the bonds before loading; released, a denser quick specimen "

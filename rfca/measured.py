@@ -92,6 +92,29 @@ class Measured:
         rows = self.table[["test", "fine_fraction", "sigma3_MPa"]].drop_duplicates()
         return sorted((str(t), float(h), float(s)) for t, h, s in rows.itertuples(index=False))
 
+    def porosity_slope(self) -> dict | None:
+        """What the mixes' measured densities say of the DEM porosity's change with H
+        (rfca.mixture.porosity_slope on this table's grain densities, each mix's aggregate share
+        from its F, Q, G, W columns where given): {"slope", "se", ...}, or None without densities
+        at 3 or more H."""
+        mix, c = self.mix, self.conversion
+        if mix is None or c is None or "density_g_cm3" not in mix:
+            return None
+        mix = mix.dropna(subset=["density_g_cm3"])
+        if mix["H"].nunique() < 3:
+            return None
+        parts = ["fly_ash", "quartz_sand", "gypsum", "water"]
+        recipe = (mix[parts].apply(pd.to_numeric, errors="coerce") if set(parts) <= set(mix)
+                  else None)   # the recipe where every mix gives it, Table 1's otherwise
+        share = (None if recipe is None or not (recipe >= 0).all().all() else
+                 ((recipe["fly_ash"] + recipe["quartz_sand"]) / recipe.sum(axis=1)).to_numpy())
+        slope, se = mixture.porosity_slope(mix["H"].to_numpy(float),
+                                           mix["density_g_cm3"].to_numpy(float), share,
+                                           c.rho_fine_g_cm3, c.rho_coarse_g_cm3)
+        return {"slope": slope, "se": se, "n_mixes": len(mix), "unit": "per unit DEM H",
+                "from": "the aggregate skeleton's porosity 1 - a rho / rho_g of the measured "
+                        "densities (rfca.mixture.porosity_slope), against the DEM's H"}
+
     def provenance(self) -> dict:
         return {"file": str(self.source), "format": self.kind,
                 "conversion": self.conversion.to_dict() if self.conversion else None}

@@ -21,14 +21,24 @@ The porosity enters only the fines' share of the whole specimen area, ``(1 - n) 
 API (all functions take floats or numpy arrays; bad values raise rfca.errors.InputError):
 ``mass_to_dem_fraction(w, rho_fine_g_cm3, rho_coarse_g_cm3)``,
 ``dem_to_mass_fraction(H, rho_fine_g_cm3, rho_coarse_g_cm3)``,
-``specimen_area_share(H, porosity)``, and ``batch_recipe(w, ...)``: masses of fly ash, quartz
-sand, gypsum and water (F : Q : G : W, as Table 1) for a number of cylindrical specimens.
+``specimen_area_share(H, porosity)``, ``skeleton_porosity(w, density, ...)`` and
+``porosity_slope(w, density, ...)``: what measured mix densities say of the DEM's porosity, and
+``batch_recipe(w, ...)``: masses of fly ash, quartz sand, gypsum and water (F : Q : G : W, as
+Table 1) for a number of cylindrical specimens.
+
+The DEM's discs are the aggregate's grains and its pores everything else (binder, water, air),
+so the porosity a measured density speaks of is the aggregate skeleton's,
+``n = 1 - a rho / rho_g``: ``a`` the aggregate's share of the mix's mass (F + Q over
+F + Q + G + W), ``rho_g = 1 / (w / rho_f + (1 - w) / rho_c)`` its grain density. A 3D porosity
+is not a 2D one (discs pack far denser than spheres), so only its change with H is carried over
+to the specimens (``porosity_slope``, the knob of rfca.effects' density_by_H).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+from scipy import stats
 
 from . import validate
 from .errors import InputError
@@ -83,6 +93,46 @@ def specimen_area_share(dem_fraction, porosity: float = DEM_POROSITY):
     h = _fraction("dem_fraction", dem_fraction, "specimen_area_share")
     n = validate.number("porosity", porosity, 0, 1, hi_open=True, where="specimen_area_share")
     return _same_kind((1.0 - n) * h, dem_fraction)
+
+
+def skeleton_porosity(mass_fraction, density_g_cm3, aggregate_share: float | None = None,
+                      rho_fine_g_cm3: float = RHO_FLY_ASH_G_CM3,
+                      rho_coarse_g_cm3: float = RHO_QUARTZ_G_CM3):
+    """The porosity of the aggregate skeleton of a mix of measured density, ``1 - a rho /
+    rho_g``; ``aggregate_share`` a (default Table 1's: F + Q = 500 of 600) as a number or one per
+    mix. A porosity below 0 means the grain densities cannot hold that density: refused."""
+    where = "skeleton_porosity"
+    w = _fraction("mass_fraction", mass_fraction, where)
+    rho = np.asarray(density_g_cm3, float)
+    if rho.shape != np.shape(w) or not np.all((rho >= 0.1) & (rho <= 20)):
+        raise InputError("density_g_cm3", density_g_cm3, "one density per mix, 0.1 .. 20 g/cm3",
+                         where)
+    a = np.asarray(1.0 / (1.0 + GYPSUM_PER_AGGREGATE + WATER_PER_AGGREGATE)
+                   if aggregate_share is None else aggregate_share, float)
+    if not np.all((a > 0) & (a <= 1)):
+        raise InputError("aggregate_share", aggregate_share, "(0, 1]: F + Q over the mix", where)
+    rf, rc = _densities(rho_fine_g_cm3, rho_coarse_g_cm3, where)
+    n = 1.0 - a * rho * (w / rf + (1.0 - w) / rc)
+    if np.any(n < 0):
+        raise InputError("density_g_cm3", density_g_cm3, f"densities that grains of {rf:g} "
+                         f"(fines) and {rc:g} g/cm3 (coarse) can reach: a porosity of "
+                         f"{float(np.min(n)):.3g} follows; check the grain densities", where)
+    return _same_kind(n, mass_fraction)
+
+
+def porosity_slope(mass_fraction, density_g_cm3, aggregate_share: float | None = None,
+                   rho_fine_g_cm3: float = RHO_FLY_ASH_G_CM3,
+                   rho_coarse_g_cm3: float = RHO_QUARTZ_G_CM3) -> tuple[float, float]:
+    """d n / d H of the skeleton porosity (:func:`skeleton_porosity`) against the DEM's H, by
+    least squares over 3 or more mixes: (slope, its standard error)."""
+    w = np.atleast_1d(np.asarray(mass_fraction, float))
+    if len(w) < 3 or len(set(w.tolist())) < 2:
+        raise InputError("density_g_cm3", f"{len(w)} mixes", "3 or more mixes at 2 or more H "
+                         "for a porosity slope", "porosity_slope")
+    n = skeleton_porosity(w, np.atleast_1d(np.asarray(density_g_cm3, float)), aggregate_share,
+                          rho_fine_g_cm3, rho_coarse_g_cm3)
+    fit = stats.linregress(mass_to_dem_fraction(w, rho_fine_g_cm3, rho_coarse_g_cm3), n)
+    return float(fit.slope), float(fit.stderr)
 
 
 def batch_recipe(mass_fraction: float, *, n_specimens: int = 3, diameter_mm: float = 50.0,

@@ -54,6 +54,30 @@ def test_specimen_area_share_counts_the_pores():
     assert mixture.specimen_area_share(0.3, 0.072) == pytest.approx(0.2784)
 
 
+def test_skeleton_porosity_by_hand_and_the_slope_recovers_a_known_line():
+    # Table 1, H = 0.3: F + Q = 500 of 600 g, grains 1 / (0.3 / 2.2 + 0.7 / 2.65) g/cm3
+    rho_g = 1 / (0.3 / 2.2 + 0.7 / 2.65)
+    assert mixture.skeleton_porosity(0.3, 2.245) == pytest.approx(1 - 2.245 * 500 / 600 / rho_g)
+    # densities made from a skeleton porosity falling by 0.08 per unit DEM H come back exactly
+    w = np.array([0.1, 0.25, 0.4, 0.55])
+    h = mixture.mass_to_dem_fraction(w, 2.2, 2.65)
+    rho = (1 - (0.3 - 0.08 * h)) / (0.8 * (w / 2.2 + (1 - w) / 2.65))
+    slope, se = mixture.porosity_slope(w, rho, 0.8, 2.2, 2.65)
+    assert slope == pytest.approx(-0.08) and se == pytest.approx(0.0, abs=1e-12)
+
+
+def test_table1_densities_give_the_skeleton_porosity_slope_the_effects_source_quotes():
+    w, rho = [0.1, 0.2, 0.3, 0.4, 0.5], [2.188, 2.235, 2.245, 2.244, 2.277]   # Table 1
+    same = mixture.porosity_slope(w, rho, rho_fine_g_cm3=2.65, rho_coarse_g_cm3=2.65)
+    fly_ash = mixture.porosity_slope(w, rho)   # fly ash 2.2, quartz 2.65 g/cm3
+    assert same == pytest.approx((-0.059, 0.014), abs=5e-4)
+    assert fly_ash == pytest.approx((-0.193, 0.013), abs=5e-4)
+    with pytest.raises(InputError, match="density_g_cm3.*grains of 1"):
+        mixture.porosity_slope(w, [2.6] * 5, 1.0, 1.0, 1.0)   # no porosity is left for that
+    with pytest.raises(InputError, match="3 or more mixes"):
+        mixture.porosity_slope(w[:2], rho[:2])
+
+
 @pytest.mark.parametrize("call", [lambda: mixture.mass_to_dem_fraction(1.2),
                                   lambda: mixture.dem_to_mass_fraction(-0.1),
                                   lambda: mixture.mass_to_dem_fraction(0.3, 0.0, 2.65),

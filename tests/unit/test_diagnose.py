@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rfca import campaign, diagnose, effects
+from rfca import campaign, diagnose, effects, mixture
 from rfca.errors import InputError
 from rfca.runspec import state_hash
 
@@ -201,6 +201,39 @@ def test_a_prior_pulls_a_fit_beyond_its_range_to_the_penalized_optimum_and_charg
     inside = replace(s, target=-ones)   # a value the range holds is not pulled
     x, _ = inside.fit([0], ones.astype(bool))
     assert x[0] == pytest.approx(-1.0) and inside.prior_penalty(x, [0]) == 0.0
+
+
+def test_a_measured_knob_is_fitted_as_data_and_the_base_pays_its_misfit():
+    ones, zeros = np.ones(6), np.zeros(6)
+    # the rows ask for x = 1 (precision 6); the knob is measured at -1 +- 0.5 (precision 4)
+    s = diagnose.Surrogate(base=zeros, A=ones[:, None], var_a=zeros[:, None], noise=ones,
+                           target=ones, columns=["x"], bounds=(np.array([-2.0]), np.array([2.0])),
+                           priors={0: (-1.0, -1.0, 0.5)})
+    x, _ = s.fit([0], ones.astype(bool))
+    assert x[0] == pytest.approx((6 * 1 - 4 * 1) / (6 + 4))   # the precision-weighted mean
+    assert s.prior_penalty(x, [0]) == pytest.approx(((x[0] + 1) / 0.5) ** 2)
+    assert s.prior_penalty(np.zeros(1), [0]) == pytest.approx(4.0)   # the off value's misfit
+
+
+def test_laboratory_densities_measure_the_porosity_slope_of_density_by_H(base):
+    lab = Path(__file__).resolve().parents[2] / "campaigns" / "data" / "lab_uct_cui2025.csv"
+    problem = diagnose.problem_from(lab, base, "density_by_H,fine_stiffness", None, 3)
+    evidence = problem.evidence()
+    assert list(evidence) == ["density_by_H"]   # the only effect whose knob densities measure
+    assert (evidence["density_by_H"]["slope"], evidence["density_by_H"]["se"]) == pytest.approx(
+        mixture.porosity_slope([0.1, 0.2, 0.3, 0.4, 0.5], [2.188, 2.235, 2.245, 2.244, 2.277]))
+    assert problem.identity()["evidence"] == evidence
+    # the surrogate's prior for it is the measurement (lo = hi, its se), in probe strengths
+    rng = np.random.default_rng(1)
+    rows, k = len(problem.table), len(problem.seeds)
+    def obs(shift):
+        return diagnose.Observation({}, shift + 0.1 * rng.standard_normal((rows, k)), [], None)
+    s = diagnose.build_surrogate(problem, obs(0.0), [obs(0.1) for _ in problem.parameters],
+                                 [obs(0.1), obs(0.1)])
+    col = len(problem.parameters) + [e.name for e in problem.effects].index("density_by_H")
+    m, se = evidence["density_by_H"]["slope"], evidence["density_by_H"]["se"]
+    probe = effects.effect("density_by_H").probe
+    assert s.priors == {col: pytest.approx((m / probe, m / probe, se / probe))}
 
 
 def test_bad_inputs_are_refused_before_any_run(tmp_path, base):

@@ -154,7 +154,7 @@ def test_the_json_listing_and_the_table_carry_the_physical_range_and_its_source(
     text = " ".join(capsys.readouterr().out.split())
     for e in effects.EFFECTS:
         assert f"Physical range: {e.source}." in text
-    assert "0.2 .. 1 (cut)" in text and "-0.2 .. 0 (prior, sd 0.017)" in text
+    assert "0.2 .. 1 (cut)" in text and "-0.2 .. 0 (prior, sd 0.013)" in text
 
 
 @pytest.mark.parametrize("key, value, allowed", [
