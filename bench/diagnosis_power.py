@@ -37,7 +37,7 @@ from rfca.executor import RunPool
 BASE = Path(__file__).resolve().parents[1] / "campaigns" / "diagnose_tiny.toml"
 QUANTITIES = ("peak_MPa", "E_gauge_MPa")
 NOISE = 0.03
-DEFAULT_CASES = "fine_bond_strength=0.6,none,fine_stiffness=2.0,density_by_H=0.1"
+DEFAULT_CASES = "fine_bond_strength=0.6,none,fine_stiffness=0.7,density_by_H=-0.1"
 SIZES = (0.05, 0.1, 0.2, 0.3, 0.4)   # the largest relative change of any measured quantity
 
 

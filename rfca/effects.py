@@ -191,7 +191,7 @@ EFFECTS: tuple[Effect, ...] = (
            f"Specimen porosity = the packing's porosity + slope * (H - {H_REF}), set by an affine "
            "compression or expansion before bonding: denser or looser mixes as H grows (the lab "
            "density rises from 2.188 to 2.277 g/cm3 from H = 0.1 to 0.5).",
-           "porosity_slope_per_H", 0.0, (-0.2, 0.1), "per unit H", probe=0.1,
+           "porosity_slope_per_H", 0.0, (-0.2, 0.1), "per unit H", probe=-0.1,
            physical=(-0.2, 0.0), prior_sd=0.013,
            source="Table 1 (Cui et al. 2025): the mix density rises from 2.188 to 2.277 g/cm3 "
                   "from H = 0.1 to 0.5 at a fixed binder; the porosity of its aggregate skeleton "

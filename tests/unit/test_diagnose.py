@@ -233,7 +233,7 @@ def test_laboratory_densities_measure_the_porosity_slope_of_density_by_H(base):
     col = len(problem.parameters) + [e.name for e in problem.effects].index("density_by_H")
     m, se = evidence["density_by_H"]["slope"], evidence["density_by_H"]["se"]
     probe = effects.effect("density_by_H").probe
-    assert s.priors == {col: pytest.approx((m / probe, m / probe, se / probe))}
+    assert s.priors == {col: pytest.approx((m / probe, m / probe, se / abs(probe)))}
 
 
 def test_bad_inputs_are_refused_before_any_run(tmp_path, base):
