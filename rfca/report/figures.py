@@ -431,10 +431,13 @@ def diagnosis(summary: dict):
     cands = summary["candidates"][1:]
     names = [c["effect"] for c in cands][::-1]
     gains = [c["score_gain"] for c in cands][::-1]
-    colours = ["#2ca02c" if c["significant"] else "0.7" for c in cands][::-1]
+    # significant and physically plausible, significant only outside the physical range, or not
+    colours = [("#d62728" if c.get("implausible") else "#2ca02c") if c["significant"] else "0.7"
+               for c in cands][::-1]
     ax.barh(names, gains, color=colours)
     ax.axvline(0, color="0.3", lw=0.8)
-    ax.set_xlabel("held-out score gain over the base refit (chi2; green: significant)")
+    ax.set_xlabel("held-out score gain over the base refit (chi2; green: significant, "
+                  "red: significant but implausible)")
     ax = axes[2]
     before = summary["base_refit"]["reruns"]["residual_pct"]
     labels = [f"{t[:3]} {h:g} {q.split('_')[0]}" for t, h, q in
