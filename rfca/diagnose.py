@@ -126,9 +126,9 @@ class Problem:
         """Measurements of an effect's own knob in the measured data, by effect: the porosity
         slope per H that a laboratory table's densities imply (rfca.measured), for an effect
         whose knob is porosity_slope_per_H. The diagnosis fits them as data beside the rows."""
-        slope = self.data.porosity_slope()
-        return {e.name: slope for e in self.effects
-                if slope is not None and e.key == POROSITY_SLOPE_KEY}
+        keyed = [e for e in self.effects if e.key == POROSITY_SLOPE_KEY]
+        slope = self.data.porosity_slope() if keyed else None   # densities read only if tried
+        return {e.name: slope for e in keyed if slope is not None}
 
     def identity(self) -> dict:
         return {"base_campaign": self.base.source, "measured": self.table.to_dict("list"),
@@ -785,6 +785,7 @@ def problem_from(measured_path: Path, base: Campaign, effects: str | None, param
         raise InputError("--param", ", ".join(clash), "base parameters other than the keys of "
                          "the effects tried")
     problem = Problem(base, data, tuple(parameters), chosen, tuple(range(1, seeds + 1)))
+    problem.evidence()   # densities the grain densities cannot hold are refused here
     folds = problem.folds()
     if len(folds) < 3 or data.table["fine_fraction"].nunique() < 2:
         raise InputError("measured data", str(measured_path), "measurements at 3 or more "

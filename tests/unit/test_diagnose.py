@@ -223,6 +223,12 @@ def test_laboratory_densities_measure_the_porosity_slope_of_density_by_H(base):
     assert (evidence["density_by_H"]["slope"], evidence["density_by_H"]["se"]) == pytest.approx(
         mixture.porosity_slope([0.1, 0.2, 0.3, 0.4, 0.5], [2.188, 2.235, 2.245, 2.244, 2.277]))
     assert problem.identity()["evidence"] == evidence
+    # densities that the grain densities cannot hold are refused before any run, naming them
+    from rfca import measured
+    with pytest.raises(InputError, match="density_g_cm3"):
+        diagnose.problem_from(lab, base, "density_by_H", None, 3, measured.Conversion(1.0, 1.0))
+    assert diagnose.problem_from(lab, base, "fine_stiffness", None, 3,
+                                 measured.Conversion(1.0, 1.0)).evidence() == {}
     # the surrogate's prior for it is the measurement (lo = hi, its se), in probe strengths
     rng = np.random.default_rng(1)
     rows, k = len(problem.table), len(problem.seeds)
