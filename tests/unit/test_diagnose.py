@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rfca import campaign, diagnose, effects, mixture
+from rfca import campaign, diagnose, effects, measured, mixture
 from rfca.errors import InputError
 from rfca.runspec import state_hash
 
@@ -224,7 +224,6 @@ def test_laboratory_densities_measure_the_porosity_slope_of_density_by_H(base):
         mixture.porosity_slope([0.1, 0.2, 0.3, 0.4, 0.5], [2.188, 2.235, 2.245, 2.244, 2.277]))
     assert problem.identity()["evidence"] == evidence
     # densities that the grain densities cannot hold are refused before any run, naming them
-    from rfca import measured
     with pytest.raises(InputError, match="density_g_cm3"):
         diagnose.problem_from(lab, base, "density_by_H", None, 3, measured.Conversion(1.0, 1.0))
     assert diagnose.problem_from(lab, base, "fine_stiffness", None, 3,
