@@ -41,11 +41,11 @@ DEFAULT_CASES = "fine_bond_strength=0.6,none,fine_stiffness=0.7,density_by_H=-0.
 SIZES = (0.05, 0.1, 0.2, 0.3, 0.4)   # the largest relative change of any measured quantity
 
 
-def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int) -> dict:
+def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int, k: int) -> dict:
     name, _, value = case.partition("=")
     options = base.options if name == "none" else effects.effect(name).options(float(value),
                                                                                base.options)
-    seeds = tuple(range(101 + 4 * trial, 105 + 4 * trial))
+    seeds = tuple(range(101 + k * trial, 101 + k * (trial + 1)))
     with RunPool() as pool:
         data = diagnose.twin_measurements(replace(base, options=options), seeds, QUANTITIES,
                                           NOISE, 7 + trial, root / "truth", pool,
@@ -55,7 +55,7 @@ def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int) -> dic
     out = root / f"trial-{trial}"
     if trial and not out.exists():
         shutil.copytree(root / "trial-0" / "runs", out / "runs", copy_function=os.link)
-    problem = diagnose.problem_from(path, base, None, None, 4)
+    problem = diagnose.problem_from(path, base, None, None, k)
     started = time.time()
     s = diagnose.Diagnosis(problem, out, root / "specimens").run()
     return {"case": case, "trial": trial, "truth_seeds": list(seeds),
@@ -69,10 +69,10 @@ def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int) -> dic
             "named_exactly": s["named_effect"] == (None if name == "none" else name)}
 
 
-def power_curve(root: Path, base: campaign.Campaign, trials: int,
+def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
                 sizes: tuple[float, ...] = SIZES) -> dict:
     """Synthetic twins on the first trial's real screen (see the module docstring)."""
-    problem = diagnose.problem_from(root / "measured-0.csv", base, None, None, 4)
+    problem = diagnose.problem_from(root / "measured-0.csv", base, None, None, k)
     out = root / "trial-0"
     with RunPool() as pool:   # every run is done: nothing starts
         def obs(point, rows=None, tests=None, seeds=None):
@@ -122,6 +122,9 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int,
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", required=True)
+    parser.add_argument("--base", default=str(BASE), help="the twin's base campaign")
+    parser.add_argument("--seeds", type=int, default=4,
+                        help="seeds a side: the diagnosis' 1..K and each trial's truth")
     parser.add_argument("--cases", default=DEFAULT_CASES)
     parser.add_argument("--synthetic-trials", type=int, default=100)
     parser.add_argument("--sizes", default=",".join(f"{x:g}" for x in SIZES),
@@ -130,16 +133,17 @@ def main() -> None:
     args = parser.parse_args()
     root = Path(args.out).resolve()
     root.mkdir(parents=True, exist_ok=True)
-    base = campaign.load(BASE)
+    base = campaign.load(Path(args.base))
     record_path = root / "diagnosis_power.json"
     record = json.loads(record_path.read_text()) if record_path.exists() else {"dem_trials": []}
     done = {t["trial"] for t in record["dem_trials"]}
     for trial, case in enumerate(args.cases.split(",")):
         if trial not in done:   # a rerun continues where it stopped
-            record["dem_trials"].append(dem_trial(root, base, case, trial))
+            record["dem_trials"].append(dem_trial(root, base, case, trial, args.seeds))
             record_path.write_text(json.dumps(record, indent=1))
         print(record["dem_trials"][trial], flush=True)
-    record["power_curve"] = power_curve(root, base, args.synthetic_trials,
+    record.update(base=str(args.base), seeds=args.seeds)
+    record["power_curve"] = power_curve(root, base, args.synthetic_trials, args.seeds,
                                         tuple(float(x) for x in args.sizes.split(",")))
     record_path.write_text(json.dumps(record, indent=1))
 
