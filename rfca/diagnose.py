@@ -490,9 +490,12 @@ def candidates(problem: Problem, s: Surrogate) -> list[dict]:
 def _whitened_residual_columns(problem: Problem, s: Surrogate) -> tuple[np.ndarray, np.ndarray]:
     """Each effect's sensitivity column weighted by the noise, before and after projecting out
     what the base parameters' columns can make (columns: effects)."""
+    from scipy.linalg import orth
     n_par = len(problem.parameters)
     w = 1.0 / np.sqrt(s.noise)
-    q, _ = np.linalg.qr(s.A[:, :n_par] * w[:, None])
+    # a basis of what the base parameters can make: of their columns' span only, so that a
+    # parameter that moved nothing (an inert column of zeros) takes no direction away
+    q = orth(s.A[:, :n_par] * w[:, None])
     cols = s.A[:, n_par:] * w[:, None]
     return cols, cols - q @ (q.T @ cols)
 

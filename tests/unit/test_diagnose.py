@@ -215,6 +215,19 @@ def test_a_measured_knob_is_fitted_as_data_and_the_base_pays_its_misfit():
     assert s.prior_penalty(np.zeros(1), [0]) == pytest.approx(4.0)   # the off value's misfit
 
 
+def test_a_base_parameter_that_moved_nothing_absorbs_no_part_of_an_effect():
+    from types import SimpleNamespace
+    # the second base parameter is inert (its screening runs equal the base's: a zero column);
+    # the effect moves the second row only, which neither parameter can make
+    a = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    zeros = np.zeros(4)
+    s = diagnose.Surrogate(base=zeros, A=a, var_a=np.zeros_like(a), noise=zeros + 1,
+                           target=zeros, columns=["p1", "p2", "e"],
+                           bounds=(np.full(3, -2.0), np.full(3, 2.0)))
+    problem = SimpleNamespace(parameters=("p1", "p2"), effects=(SimpleNamespace(name="e"),))
+    assert diagnose.absorbed_by_base(problem, s)["e"] == pytest.approx(0.0, abs=1e-12)
+
+
 def test_laboratory_densities_measure_the_porosity_slope_of_density_by_H(base):
     lab = Path(__file__).resolve().parents[2] / "campaigns" / "data" / "lab_uct_cui2025.csv"
     problem = diagnose.problem_from(lab, base, "density_by_H,fine_stiffness", None, 3)
