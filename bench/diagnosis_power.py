@@ -1,22 +1,26 @@
 """Benchmark: how often `rfca diagnose` names a hidden effect, how often it names one that is not
-there, and how much the held-out gap shrinks, on the tiny twin problem (3 H, 4
-seeds, UCT + tension + triaxial at 0.4 MPa; campaigns/diagnose_tiny.toml).
+there, and how much the held-out gap shrinks, on a twin problem: by default the tiny one (3 H, 4
+seeds, UCT + tension + triaxial at 0.4 MPa; campaigns/diagnose_tiny.toml), with --base
+campaigns/diagnose_quick.toml --seeds 8 the quick one (3 H, 8 seeds, UCT + tension, the
+laboratory case's calibrated parallel-bond model).
 
 Two parts, in one invocation:
 
 * DEM trials: for each case (a hidden effect and value, or none) "measured" data made by rfca on
-  its own seeds (4 per trial, never the diagnosis' 1-4) plus 3% noise, then a whole diagnosis
-  with real confirmation reruns. The first trial runs from nothing (its wall time is the figure to
-  hold under 45 minutes); the others reuse its screening runs (content-addressed, hard-linked), so
-  each costs its truth runs and its held-out reruns.
+  its own K seeds (101 + K * trial onwards, never the diagnosis' 1..K) plus 3% noise, then a
+  whole diagnosis with real confirmation reruns. The first trial runs from nothing; the others
+  reuse its screening runs (content-addressed, hard-linked), so each costs its truth runs and its
+  held-out reruns.
 * A power curve from the first trial's real screen: the surrogate's signatures and the DEM's own
   seed scatter make synthetic measurements at effect sizes that move the most affected quantity
   by 5-40%; each is diagnosed on the surrogate (no reruns: the confirmation is what the DEM
   trials add), many times, so rates have small errors.
 
-    .venv/bin/python bench/diagnosis_power.py --out DIR [--cases fine_bond_strength=0.6,none,...]
+    .venv/bin/python bench/diagnosis_power.py --out DIR [--base CAMPAIGN --seeds K]
+                                              [--cases fine_bond_strength=0.6,none,...]
                                               [--synthetic-trials 100] [--sizes 0.05,0.1,...]
 
+A rerun with the same DIR continues where it stopped, and adds cases given after the done ones.
 Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes it).
 """
 from __future__ import annotations
@@ -103,7 +107,7 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
             for _ in range(trials):
                 target = s.base + col * t + noise_factor @ rng.standard_normal(len(sd))
                 ranked = diagnose.candidates(problem, replace(s, target=target))
-                best = next((c for c in ranked[1:] if c["significant"]), None)
+                best = next((c for c in ranked[1:] if diagnose.nameable(c)), None)
                 named.append(best["effect"] if best else None)
             key = "none" if e is None else f"{e.name}@{size:g}"
             right = None if e is None else e.name
