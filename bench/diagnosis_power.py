@@ -73,6 +73,18 @@ def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int, k: int
             "named_exactly": s["named_effect"] == (None if name == "none" else name)}
 
 
+def hidden_strength(s, e: effects.Effect, col: int, size: float) -> float | None:
+    """The strength of a hidden ``e`` that moves the most affected quantity by ``size``: of the
+    two signs, one whose value is physically plausible (a diagnosis names only those), else one
+    in the fit's bounds; None if neither sign is in the bounds."""
+    t = diagnose.size_strength(s, col, size)
+    lo, hi = s.bounds_of(col)
+    inside = [x for x in (t, -t) if lo <= x <= hi]
+    plausible = [x for x in inside
+                 if e.implausible(e.at_strength(x * e.strength(e.probe))) is None]
+    return (plausible or inside or [None])[0]
+
+
 def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
                 sizes: tuple[float, ...] = SIZES) -> dict:
     """Synthetic twins on the first trial's real screen (see the module docstring)."""
@@ -98,11 +110,9 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
     for j, e in enumerate([None, *problem.effects]):
         col = np.zeros(len(sd)) if e is None else s.A[:, n_par + j - 1]
         for size in ([0.0] if e is None else sizes):
-            t = 0.0 if e is None else diagnose.size_strength(s, n_par + j - 1, size)
-            lo, hi = s.bounds_of(n_par + j - 1) if e is not None else (0, 0)
-            if e is not None and not (lo <= t <= hi or lo <= -t <= hi):
+            t = 0.0 if e is None else hidden_strength(s, e, n_par + j - 1, size)
+            if t is None:
                 continue
-            t = t if e is None or lo <= t <= hi else -t
             named = []
             for _ in range(trials):
                 target = s.base + col * t + noise_factor @ rng.standard_normal(len(sd))
