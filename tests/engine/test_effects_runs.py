@@ -30,6 +30,7 @@ NOMINAL_TENSILE, NOMINAL_COHESION = (Material().bond_tensile_strength_MPa,
                                      Material().bond_cohesion_MPa)
 FULL = LoadingSpec(test="uct", post_peak_drop=0.15)        # to just past the peak
 SHORT = LoadingSpec(test="uct", max_axial_strain=0.002)    # bonding and the elastic start only
+TENSION = LoadingSpec(test="tension", max_axial_strain=0.002)
 
 
 def _run(h: float, loading: LoadingSpec, **options) -> RunSpec:
@@ -52,6 +53,9 @@ RUNS = {
     "released": _run(0.7, SHORT, contact_release=True),
     "denser": _run(0.7, SHORT, porosity_slope_per_H=-0.1, contact_release=True),
     "looser": _run(0.7, SHORT, porosity_slope_per_H=0.1, contact_release=True),
+    # a tension test has no platens: in the expanded packing no disc touches anything at bonding
+    "released_tension": _run(0.7, TENSION, contact_release=True),
+    "looser_tension": _run(0.7, TENSION, porosity_slope_per_H=0.1, contact_release=True),
     "platen_40": RunSpec(specimen=specimen.profile("tiny").specimen(0.7, seed=1),
                          loading=LoadingSpec(test="triaxial", sigma3_MPa=0.2,
                                              max_axial_strain=0.002),
@@ -168,6 +172,18 @@ def test_density_by_h_changes_the_porosity_by_the_slope_times_h_minus_0_3(effect
         at_base = np.interp(run["axial_strain_at_peak"], curve["axial_strain"], curve["deviator_MPa"])
         assert run["n_bonds_broken"] <= 0.01 * run["n_bonds_initial"]
         assert 0.7 < run["peak_MPa"] / at_base < 1.3
+
+
+def test_a_looser_specimen_keeps_its_bonds_in_tension_and_is_softer(effect_runs):
+    """Expanded before bonding, no two discs touch: every bond spans a gap. They must carry the
+    grips' pull as the compacted specimen's do (YADE's setCohesionNow, left set by a bonding step
+    with no contact, once zeroed all of them at the first loading step and the load stayed 0)."""
+    base, looser = result(effect_runs["released_tension"]), result(effect_runs["looser_tension"])
+    assert looser["n_bonds_initial"] < base["n_bonds_initial"]
+    # fewer bonds per disc: softer and weaker, but of the compacted specimen's order (seen: 6%
+    # and 7% below it on this packing)
+    for quantity in ("E_MPa", "peak_MPa"):
+        assert 0.5 * base[quantity] < looser[quantity] < base[quantity]
 
 
 def test_fine_stiffness_stiffens_a_fine_rich_specimen(effect_runs):

@@ -712,6 +712,11 @@ else:
     O.dt = P['timestep_safety'] * utils.PWaveTimeStep()
     ip2.setCohesionNow = True
     advance(1)
+    # YADE clears setCohesionNow only when its Ip2 runs again at a later step. An expanded packing
+    # (density_by_H, genesis_porosity) has no contact in the step above, so the flag would stay set
+    # and the next step would give every bond made below the material's zero cohesion: all of them
+    # broke at once in a tension test, which has no platens to touch the discs.
+    ip2.setCohesionNow = False
 
     # Ig2_Sphere_Sphere_ScGeom6D of YADE 2023.02a ignores interactionDetectionFactor, so the pairs
     # within the bonding gap are created explicitly (YADE creates them with the current Ip2 functors).
