@@ -11,7 +11,7 @@ Two parts, in one invocation:
   whole diagnosis with real confirmation reruns. The first trial runs from nothing; the others
   reuse its screening runs (content-addressed, hard-linked), so each costs its truth runs and its
   held-out reruns.
-* A power curve from the first trial's real screen: the surrogate's signatures and the DEM's own
+* First, a power curve from the first trial's real screen: the surrogate's signatures and the DEM's own
   seed scatter make synthetic measurements at effect sizes that move the most affected quantity
   by 5-40%; each is diagnosed on the surrogate (no reruns: the confirmation is what the DEM
   trials add), many times, so rates have small errors.
@@ -45,17 +45,28 @@ DEFAULT_CASES = "fine_bond_strength=0.6,none,fine_stiffness=0.7,density_by_H=-0.
 SIZES = (0.05, 0.1, 0.2, 0.3, 0.4)   # the largest relative change of any measured quantity
 
 
-def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int, k: int) -> dict:
+def truth_seeds(trial: int, k: int) -> tuple[int, ...]:
+    return tuple(range(101 + k * trial, 101 + k * (trial + 1)))
+
+
+def measure(root: Path, base: campaign.Campaign, case: str, trial: int, k: int) -> Path:
+    """A trial's "measured" data (its truth runs, content-addressed: a rerun reads them)."""
     name, _, value = case.partition("=")
     options = base.options if name == "none" else effects.effect(name).options(float(value),
                                                                                base.options)
-    seeds = tuple(range(101 + k * trial, 101 + k * (trial + 1)))
     with RunPool() as pool:
-        data = diagnose.twin_measurements(replace(base, options=options), seeds, QUANTITIES,
-                                          NOISE, 7 + trial, root / "truth", pool,
+        data = diagnose.twin_measurements(replace(base, options=options), truth_seeds(trial, k),
+                                          QUANTITIES, NOISE, 7 + trial, root / "truth", pool,
                                           root / "specimens")
     path = root / f"measured-{trial}.csv"
     data.to_csv(path, index=False)
+    return path
+
+
+def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int, k: int) -> dict:
+    name = case.partition("=")[0]
+    seeds = truth_seeds(trial, k)
+    path = measure(root, base, case, trial, k)
     out = root / f"trial-{trial}"
     if trial and not out.exists():
         shutil.copytree(root / "trial-0" / "runs", out / "runs", copy_function=os.link)
@@ -150,16 +161,22 @@ def main() -> None:
     base = campaign.load(Path(args.base))
     record_path = root / "diagnosis_power.json"
     record = json.loads(record_path.read_text()) if record_path.exists() else {"dem_trials": []}
+    if record.get("seeds", args.seeds) != args.seeds:
+        parser.error(f"--seeds {args.seeds}: {root} holds trials on {record['seeds']} seeds a side")
+    record.update(base=str(args.base), seeds=args.seeds)
+    # the power curve first, from the first trial's screen (the runs its diagnosis reuses): it
+    # says what the trials can show before they are run
+    cases = args.cases.split(",")
+    measure(root, base, cases[0], 0, args.seeds)
+    record["power_curve"] = power_curve(root, base, args.synthetic_trials, args.seeds,
+                                        tuple(float(x) for x in args.sizes.split(",")))
+    record_path.write_text(json.dumps(record, indent=1))
     done = {t["trial"] for t in record["dem_trials"]}
-    for trial, case in enumerate(args.cases.split(",")):
+    for trial, case in enumerate(cases):
         if trial not in done:   # a rerun continues where it stopped
             record["dem_trials"].append(dem_trial(root, base, case, trial, args.seeds))
             record_path.write_text(json.dumps(record, indent=1))
         print(record["dem_trials"][trial], flush=True)
-    record.update(base=str(args.base), seeds=args.seeds)
-    record["power_curve"] = power_curve(root, base, args.synthetic_trials, args.seeds,
-                                        tuple(float(x) for x in args.sizes.split(",")))
-    record_path.write_text(json.dumps(record, indent=1))
 
 
 if __name__ == "__main__":
