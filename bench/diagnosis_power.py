@@ -78,6 +78,8 @@ def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int, k: int
             "verdict": s["verdict"], "gap_before_pct": s["gap_before"],
             "gap_after_pct": s["gap_after"], "gap_shrink": s.get("gap_shrink"),
             "gap_excess_shrink": s.get("gap_excess_shrink"),
+            "chi2_excess_before": s.get("chi2_excess_before"),
+            "chi2_excess_shrink": s.get("chi2_excess_shrink"),
             "runs": s["runs"], "wall_s": time.time() - started,
             "correct": (s["named_effect"] is None) if name == "none"
             else name in (s["named_effect"], *s["not_separable_from"]),

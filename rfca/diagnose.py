@@ -423,6 +423,15 @@ def excess_gap(gap: float, floor: float) -> float:
     return math.sqrt(max(gap**2 - floor**2, 0.0))
 
 
+def excess_chi2(chi2: float, n_rows: int, design_effect: float) -> float:
+    """The part of a held-out chi-square beyond what the noise alone gives (its expectation, the
+    rows' count over the design effect), 0 below it: an estimate of the noncentrality, the squared
+    gap in units of each row's own noise that a better model could still remove. Unlike the RMS
+    excess it weighs a row by its noise: a 10% gap on a UCT peak (seed noise 11% on quick) counts
+    a seventh of one on a tension E (4%)."""
+    return max(chi2 - n_rows / design_effect, 0.0)
+
+
 def gap_pct(residual: np.ndarray) -> float:
     """RMS relative gap (%) of log residuals."""
     r = residual[np.isfinite(residual)]
@@ -692,6 +701,7 @@ class Diagnosis:
         r = logs - s.target
         return {"held_out_gap_pct": gap_pct(r),
                 "cv_chi2": float(np.nansum(r**2 / s.noise)) / s.design_effect,
+                "n_rows": int(np.isfinite(r).sum()),
                 "residual_pct": (100 * np.expm1(r)).tolist(), "runs": len(runs)}
 
     def verdict(self, ranked: list[dict], best: dict | None, confirmed: dict,
@@ -704,7 +714,10 @@ class Diagnosis:
                "named_effect": None, "not_separable_from": [], "noise_floor_pct": floor,
                "gap_before": refit["held_out_gap_pct"], "gap_after": None,
                "gap_excess_before": excess_gap(refit["held_out_gap_pct"], floor),
-               "gap_excess_after": None}
+               "gap_excess_after": None,
+               "chi2_excess_before": excess_chi2(refit["cv_chi2"], refit["n_rows"],
+                                                 s.design_effect),
+               "chi2_excess_after": None}
         if best is None:
             out["verdict"] = ("none: no effect improves the held-out fit significantly over the "
                               f"base refit (Bonferroni-corrected p < {ALPHA} and a better score)")
@@ -733,6 +746,10 @@ class Diagnosis:
                  and (c["score"] - best["score"] < SEPARATION_CHI2
                       or cosines[c["effect"]] > SAME_SIGNATURE)]
         after = excess_gap(mine["held_out_gap_pct"], floor)
+        chi2_after = excess_chi2(mine["cv_chi2"], mine["n_rows"], s.design_effect)
+        before = out["chi2_excess_before"]
+        out.update(chi2_excess_after=chi2_after,
+                   chi2_excess_shrink=1 - chi2_after / before if before > 0 else None)
         out.update(named_effect=best["effect"], not_separable_from=twins,
                    gap_after=mine["held_out_gap_pct"],
                    gap_shrink=1 - mine["held_out_gap_pct"] / refit["held_out_gap_pct"],
@@ -841,8 +858,11 @@ def summary_text(summary: dict) -> str:
     after = "-" if summary["gap_after"] is None else f"{summary['gap_after']:.1f}%"
     excess = ("-" if summary["gap_excess_after"] is None
               else f"{summary['gap_excess_after']:.1f}%")
+    chi2_after = ("-" if summary.get("chi2_excess_after") is None
+                  else f"{summary['chi2_excess_after']:.1f}")
     lines.append(f"  held-out gap (real reruns): base refit {summary['gap_before']:.1f}%, with the "
                  f"named effect {after} (the noise alone leaves {summary['noise_floor_pct']:.1f}%;"
-                 f" beyond it: {summary['gap_excess_before']:.1f}% and {excess}); "
-                 f"{summary['runs']} DEM runs, {summary['wall_s'] / 60:.0f} min")
+                 f" beyond it: {summary['gap_excess_before']:.1f}% and {excess}; in noise units, "
+                 f"held-out chi2 beyond its expectation: {summary['chi2_excess_before']:.1f} and "
+                 f"{chi2_after}); {summary['runs']} DEM runs, {summary['wall_s'] / 60:.0f} min")
     return "\n".join(lines)

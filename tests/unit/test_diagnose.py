@@ -341,7 +341,29 @@ def test_the_gap_beyond_the_noise_floor_is_what_a_named_effect_removes(tmp_path,
     assert s["gap_excess_before"] == pytest.approx(math.sqrt(s["gap_before"]**2 - floor**2))
     # the excess shrinks by more than the raw gap does: the floor is left to both
     assert s["gap_excess_shrink"] > s["gap_shrink"] > 0
-    assert "beyond it" in diagnose.summary_text(s)
+    # in noise units too: the held-out chi-square beyond its expectation shrinks
+    assert s["chi2_excess_before"] > s["chi2_excess_after"] >= 0
+    assert s["chi2_excess_shrink"] == pytest.approx(
+        1 - s["chi2_excess_after"] / s["chi2_excess_before"])
+    assert "beyond it" in diagnose.summary_text(s) and "noise units" in diagnose.summary_text(s)
+
+
+def test_the_held_out_chi2_beyond_its_expectation_estimates_the_squared_gap_in_noise_units():
+    rng = np.random.default_rng(5)
+    sd = np.array([0.04] * 6 + [0.11] * 6)        # tension E rows and UCT peak rows, say
+    gap = np.array([0.08] * 6 + [0.0] * 6)        # two noise sd on each precise row
+    design = 1.1
+
+    def excess(shift):
+        r = shift + sd * rng.standard_normal((4000, 12))
+        return np.array([diagnose.excess_chi2(float(np.sum(x**2 / sd**2)) / design, 12, design)
+                         for x in r])
+    # what the gap adds to the chi-square, sum (gap / sd)^2 = 24, over the design effect
+    assert excess(gap).mean() == pytest.approx(24 / design, rel=0.1)
+    # noise alone: only the clipped upper tail of chi2(12) - 12 is left (about 0.4 sd)
+    assert excess(0.0).mean() < 0.25 * excess(gap).mean()
+    # the same 8% gap on the noisy rows instead is worth a seventh as much
+    assert excess(gap[::-1]).mean() < 0.3 * excess(gap).mean()
 
 
 def test_the_rows_of_one_specimen_correlate_and_a_shared_pattern_is_inflated_a_contrast_not():
