@@ -19,6 +19,7 @@ Two parts, in one invocation:
     .venv/bin/python bench/diagnosis_power.py --out DIR [--base CAMPAIGN --seeds K]
                                               [--cases fine_bond_strength=0.6,none,...]
                                               [--synthetic-trials 100] [--sizes 0.05,0.1,...]
+                                              [--predict-seeds 16,32]
 
 A rerun with the same DIR continues where it stopped, and adds cases given after the done ones.
 Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes it).
@@ -99,8 +100,10 @@ def hidden_strength(s, e: effects.Effect, col: int, size: float) -> float | None
 
 
 def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
-                sizes: tuple[float, ...] = SIZES) -> dict:
-    """Synthetic twins on the first trial's real screen (see the module docstring)."""
+                sizes: tuple[float, ...] = SIZES, predict: tuple[int, ...] = ()) -> dict:
+    """Synthetic twins on the first trial's real screen (see the module docstring); with
+    ``predict``, the analytic power the same screen would give at those seeds a side (each row's
+    noise 2 x its seed variance / K + the measurement's: a prediction, not a run)."""
     problem = diagnose.problem_from(root / "measured-0.csv", base, None, None, k)
     out = root / "trial-0"
     with RunPool() as pool:   # every run is done: nothing starts
@@ -119,6 +122,9 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
     rng = np.random.default_rng(0)
     n_par = len(problem.parameters)
     analytic = diagnose.detectability(problem, s, sizes)
+    predicted = {f"{kk}": {name: v["power"] for name, v in diagnose.detectability(
+        problem, replace(s, noise=2 * seed_var / kk + NOISE**2), sizes).items()}
+        for kk in predict}
     curve = {}
     for j, e in enumerate([None, *problem.effects]):
         col = np.zeros(len(sd)) if e is None else s.A[:, n_par + j - 1]
@@ -143,7 +149,7 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
                           "analytic_power": None if e is None
                           else analytic[e.name]["power"][f"{size:g}"]}
             print(key, curve[key], flush=True)
-    return {"curve": curve, "detectability": analytic}
+    return {"curve": curve, "detectability": analytic, "predicted_at_seeds": predicted}
 
 
 def main() -> None:
@@ -157,6 +163,9 @@ def main() -> None:
     parser.add_argument("--sizes", default=",".join(f"{x:g}" for x in SIZES),
                         help="effect sizes of the power curve: relative changes of the most "
                         "affected quantity")
+    parser.add_argument("--predict-seeds", default="",
+                        help="seeds a side (comma-separated) to predict the analytic power at "
+                        "from the same screen, e.g. 16,32")
     args = parser.parse_args()
     root = Path(args.out).resolve()
     root.mkdir(parents=True, exist_ok=True)
@@ -171,7 +180,8 @@ def main() -> None:
     cases = args.cases.split(",")
     measure(root, base, cases[0], 0, args.seeds)
     record["power_curve"] = power_curve(root, base, args.synthetic_trials, args.seeds,
-                                        tuple(float(x) for x in args.sizes.split(",")))
+                                        tuple(float(x) for x in args.sizes.split(",")),
+                                        tuple(int(x) for x in args.predict_seeds.split(",") if x))
     record_path.write_text(json.dumps(record, indent=1))
     done = {t["trial"] for t in record["dem_trials"]}
     for trial, case in enumerate(cases):
