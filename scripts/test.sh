@@ -10,4 +10,5 @@ if ! command -v chromium >/dev/null 2>&1; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
 fi
-exec .venv/bin/python -m pytest -q "$@"
+# the slowest tests are listed at the end: the suite is kept well under 30 minutes
+exec .venv/bin/python -m pytest -q --durations=20 "$@"
