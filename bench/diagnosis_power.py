@@ -6,15 +6,17 @@ laboratory case's calibrated parallel-bond model).
 
 Two parts, in one invocation:
 
-* DEM trials: for each case (a hidden effect and value, or none) "measured" data made by rfca on
-  its own K seeds (101 + K * trial onwards, never the diagnosis' 1..K) plus 3% noise, then a
-  whole diagnosis with real confirmation reruns. The first trial runs from nothing; the others
-  reuse its screening runs (content-addressed, hard-linked), so each costs its truth runs and its
-  held-out reruns.
-* First, a power curve from the first trial's real screen: the surrogate's signatures and the DEM's own
-  seed scatter make synthetic measurements at effect sizes that move the most affected quantity
-  by 5-40%; each is diagnosed on the surrogate (no reruns: the confirmation is what the DEM
-  trials add), many times, so rates have small errors.
+* First, a power curve from the first trial's real screen (its truth runs, then the base and
+  screening runs its diagnosis reuses): the surrogate's signatures and the DEM's own seed
+  scatter make synthetic measurements at effect sizes that move the most affected quantity by
+  5-40%; each is diagnosed on the surrogate (no reruns: the confirmation is what the DEM trials
+  add), many times, so rates have small errors. With --predict-seeds, the analytic power the
+  same screen would give at more seeds a side.
+* Then the DEM trials: for each case (a hidden effect and value, or none) "measured" data made
+  by rfca on its own K seeds (101 + K * trial onwards, never the diagnosis' 1..K) plus 3% noise,
+  then a whole diagnosis with real confirmation reruns. The first trial runs from nothing; the
+  others reuse its screening runs (content-addressed, hard-linked), so each costs its truth runs
+  and its held-out reruns.
 
     .venv/bin/python bench/diagnosis_power.py --out DIR [--base CAMPAIGN --seeds K]
                                               [--cases fine_bond_strength=0.6,none,...]
