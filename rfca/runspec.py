@@ -95,7 +95,15 @@ class RunSpec:
         return d
 
     def run_hash(self) -> str:
-        return state_hash(self.state_point())
+        # kept on the instance beside the deck digests it was made with (a digest changes when
+        # the deck code does): a diagnosis or a campaign asks the same spec for it many times,
+        # and the canonical JSON of the whole state point is most of a plan's cost
+        digests = (deck_digest(self.engine), deck_digest(self.specimen.packer))
+        known = self.__dict__.get("_run_hash")
+        if known is None or known[0] != digests:
+            known = (digests, state_hash(self.state_point()))
+            object.__setattr__(self, "_run_hash", known)   # not a field: equality, asdict ignore it
+        return known[1]
 
     @classmethod
     def from_dict(cls, d: dict) -> "RunSpec":

@@ -10,5 +10,6 @@ if ! command -v chromium >/dev/null 2>&1; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
 fi
+# one pytest worker per core, a test file's tests on one worker (tests/conftest.py groups them);
 # the slowest tests are listed at the end: the suite is kept well under 30 minutes
-exec .venv/bin/python -m pytest -q --durations=20 "$@"
+exec .venv/bin/python -m pytest -q -n auto --dist loadgroup --durations=20 "$@"

@@ -127,11 +127,11 @@ def test_killed_campaign_resumes_and_its_archive_restores_it(uninterrupted, tmp_
 
 
 def test_rerun_of_a_finished_campaign_skips_every_run(uninterrupted):
-    started = time.time()
+    before = {p: p.stat().st_mtime_ns for p in (uninterrupted / "runs").glob("*/result.json")}
     proc = rfca("campaign", str(SMOKE), "--out", str(uninterrupted), "--progress", "jsonl")
     log, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0 and '"run_finished"' not in log, log
-    assert time.time() - started < 120
+    assert before and {p: p.stat().st_mtime_ns for p in before} == before   # none rewritten
 
 
 def ancestors(pid: int) -> list[int]:
