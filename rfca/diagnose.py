@@ -647,8 +647,10 @@ class Diagnosis:
             def obs(point, rows=None, tests=None, seeds=None):
                 # the plan holds every run so far: 'rfca status DIR' follows the diagnosis
                 specs = p.specs(point, rows, tests, seeds)
-                planned.update((s.run_hash(), s) for s in specs)
-                results.write_plan(self.out, list(planned.values()), p.base.source)
+                for s in specs:
+                    if s.run_hash() not in planned:
+                        planned[s.run_hash()] = results.plan_entry(s)
+                results.write_plan(self.out, planned.values(), p.base.source)
                 reused.update(s.run_hash() for s in specs if s.run_hash() not in runs
                               and results.run_state(self.out, s.run_hash())[0] == "done")
                 o = observe(p, point, self.out, pool, self.cache, rows, tests, seeds)

@@ -290,7 +290,7 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
         # calibration or diagnosis whose runs it reuses, is welcome)
         raise InputError("out", str(out), "a new or empty directory, or one written by rfca (a "
                          "campaign, calibration or diagnosis directory)")
-    results.write_plan(out, specs, campaign.source)
+    results.write_plan(out, map(results.plan_entry, specs), campaign.source)
     archive = None if archive is None else Path(archive).resolve()
     if archive is not None:
         archive_.sync(specs, out, archive)

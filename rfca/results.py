@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import pandas as pd
@@ -31,12 +32,18 @@ def run_dir(campaign_dir: Path, run_hash: str) -> Path:
     return Path(campaign_dir) / "runs" / run_hash
 
 
-def write_plan(campaign_dir: Path, specs: list[RunSpec], source: str) -> None:
+def plan_entry(spec: RunSpec) -> dict:
+    """A run's line in plan.json: its hash and its full spec."""
+    return dict(run_hash=spec.run_hash(), spec=spec.to_dict())
+
+
+def write_plan(campaign_dir: Path, entries: Iterable[dict], source: str) -> None:
+    """plan.json from ``entries`` (plan_entry; a diagnosis that rewrites its growing plan after
+    every point keeps them, not its specs) and the campaign file beside it."""
     campaign_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(campaign_dir / "campaign.toml", source)
-    write_json_atomic(campaign_dir / PLAN_FILE, {
-        "rfca_version": __version__,
-        "runs": [dict(run_hash=s.run_hash(), spec=s.to_dict()) for s in specs]})
+    write_json_atomic(campaign_dir / PLAN_FILE, {"rfca_version": __version__,
+                                                  "runs": list(entries)})
 
 
 def read_plan(campaign_dir: Path) -> list[RunSpec]:
