@@ -21,11 +21,13 @@ def reference_csv(name: str) -> pd.DataFrame:
 requires_yade = pytest.mark.skipif(shutil.which("yade") is None, reason="yade is not installed")
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Groups for pytest-xdist's ``--dist loadgroup`` (scripts/test.sh): an engine test file's
     tests run on one worker, so its module-scoped runs are made once, and the files that share
     the session's tiny runs (tests/engine/conftest.py's ``runs``) run on one worker together.
     Unit tests have no shared runs and spread over the workers one by one."""
+    if not config.pluginmanager.hasplugin("xdist"):   # run without it (-p no:xdist): no groups
+        return
     by_file: dict[Path, list[pytest.Item]] = {}
     for item in items:
         by_file.setdefault(item.path, []).append(item)
