@@ -1,4 +1,5 @@
-"""Shared fixtures: paths to the paper's reference data, and real tiny runs shared by engine tests."""
+"""Shared by all tests: the paper's reference data, the mark that skips without YADE, and the groups
+of tests a run on several pytest workers keeps on one worker."""
 from __future__ import annotations
 
 import shutil
