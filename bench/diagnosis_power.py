@@ -23,7 +23,8 @@ Two parts, in one invocation:
                                               [--synthetic-trials 100] [--sizes 0.05,0.1,...]
                                               [--predict-seeds 16,32]
 
-A rerun with the same DIR continues where it stopped, and adds cases given after the done ones.
+A rerun with the same DIR continues where it stopped: it keeps a power curve made with the same
+arguments, and adds cases given after the done ones.
 Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes it).
 """
 from __future__ import annotations
@@ -180,11 +181,17 @@ def main() -> None:
     # the power curve first, from the first trial's screen (the runs its diagnosis reuses): it
     # says what the trials can show before they are run
     cases = args.cases.split(",")
-    measure(root, base, cases[0], 0, args.seeds)
-    record["power_curve"] = power_curve(root, base, args.synthetic_trials, args.seeds,
-                                        tuple(float(x) for x in args.sizes.split(",")),
-                                        tuple(int(x) for x in args.predict_seeds.split(",") if x))
-    record_path.write_text(json.dumps(record, indent=1))
+    sizes = tuple(float(x) for x in args.sizes.split(","))
+    predict = tuple(int(x) for x in args.predict_seeds.split(",") if x)
+    asked = {"first_case": cases[0], "synthetic_trials": args.synthetic_trials,
+             "sizes": list(sizes), "predict_seeds": list(predict)}
+    # a curve made with the same arguments is kept: its synthetic trials take tens of minutes
+    if record.get("power_curve", {}).get("arguments") != asked:
+        measure(root, base, cases[0], 0, args.seeds)
+        record["power_curve"] = {"arguments": asked,
+                                 **power_curve(root, base, args.synthetic_trials, args.seeds,
+                                               sizes, predict)}
+        record_path.write_text(json.dumps(record, indent=1))
     done = {t["trial"] for t in record["dem_trials"]}
     for trial, case in enumerate(cases):
         if trial not in done:   # a rerun continues where it stopped
