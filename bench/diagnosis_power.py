@@ -16,12 +16,14 @@ Two parts, in one invocation:
   by rfca on its own K seeds (101 + K * trial onwards, never the diagnosis' 1..K) plus 3% noise,
   then a whole diagnosis with real confirmation reruns. The first trial runs from nothing; the
   others reuse its screening runs (content-addressed, hard-linked), so each costs its truth runs
-  and its held-out reruns.
+  and its held-out reruns. With --powered-repeats N, the cases given are followed by N trials of
+  each effect whose analytic power at 20% reaches 0.9, hidden at its 20% size, and N of the base
+  model: the trials the naming-rate and false-positive figures are read from.
 
     .venv/bin/python bench/diagnosis_power.py --out DIR [--base CAMPAIGN --seeds K]
                                               [--cases fine_bond_strength=0.6,none,...]
                                               [--synthetic-trials 100] [--sizes 0.05,0.1,...]
-                                              [--predict-seeds 16,32]
+                                              [--predict-seeds 16,32] [--powered-repeats 1]
 
 A rerun with the same DIR continues where it stopped: it keeps a power curve made with the same
 arguments, and adds cases given after the done ones.
@@ -155,6 +157,17 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
     return {"curve": curve, "detectability": analytic, "predicted_at_seeds": predicted}
 
 
+def powered_cases(curve: dict, repeats: int) -> list[str]:
+    """The trials the naming-rate figure needs: ``repeats`` times, each effect whose analytic
+    power at diagnose.SIZE_OF_INTEREST reaches diagnose.POWER hidden at that size (the power
+    curve's value for it), then the base model itself."""
+    size = f"{diagnose.SIZE_OF_INTEREST:g}"
+    powered = [f"{name}={curve['curve'][f'{name}@{size}']['value']:.4g}"
+               for name, d in curve["detectability"].items()
+               if d["power"].get(size, 0.0) >= diagnose.POWER and f"{name}@{size}" in curve["curve"]]
+    return [*powered, "none"] * repeats
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--out", required=True)
@@ -169,6 +182,10 @@ def main() -> None:
     parser.add_argument("--predict-seeds", default="",
                         help="seeds a side (comma-separated) to predict the analytic power at "
                         "from the same screen, e.g. 16,32")
+    parser.add_argument("--powered-repeats", type=int, default=0,
+                        help="after --cases, this many trials of each effect whose analytic "
+                        "power at 20%% is at least 0.9, hidden at the 20%% size, and as many "
+                        "of the base model (no effect)")
     args = parser.parse_args()
     root = Path(args.out).resolve()
     root.mkdir(parents=True, exist_ok=True)
@@ -192,8 +209,12 @@ def main() -> None:
                                  **power_curve(root, base, args.synthetic_trials, args.seeds,
                                                sizes, predict)}
         record_path.write_text(json.dumps(record, indent=1))
-    done = {t["trial"] for t in record["dem_trials"]}
+    cases += powered_cases(record["power_curve"], args.powered_repeats)
+    done = {t["trial"]: t["case"] for t in record["dem_trials"]}
     for trial, case in enumerate(cases):
+        if trial in done and done[trial] != case:
+            parser.error(f"trial {trial} in {record_path} is {done[trial]}, not {case}: "
+                         "give the cases it was run with first")
         if trial not in done:   # a rerun continues where it stopped
             record["dem_trials"].append(dem_trial(root, base, case, trial, args.seeds))
             record_path.write_text(json.dumps(record, indent=1))
