@@ -32,7 +32,10 @@ def peak(strain: np.ndarray, load: np.ndarray) -> tuple[float, float, int]:
 
 
 def _linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Slope and R^2 of a least-squares line."""
+    """Slope and R^2 of a least-squares line; NaN for points that define none (a strain that
+    does not move, or is not finite: a gauge that lost its discs)."""
+    if not (np.isfinite(x).all() and np.isfinite(y).all()) or np.ptp(x) == 0:
+        return float("nan"), float("nan")
     slope, intercept = np.polyfit(x, y, 1)
     residual = y - (slope * x + intercept)
     total = np.sum((y - y.mean()) ** 2)

@@ -48,6 +48,7 @@ CONTROLS = {
     "sigma3_abs_tolerance_Pa": 2000.0,
     "consolidation_max_steps": 60000,
     "min_strain_for_stop": 5e-4,   # no post-peak stop before this axial strain (noise at start)
+    "min_peak_deviator_over_sigma3": 0.5,   # nor below this peak deviator (a confined failure's)
     "seating_max_steps": 40000,
     "seating_checkpoint_steps": 2000,   # seating steps between checkpoints (a multiple of servo_interval)
     "gauge_fraction": 0.5,         # the strain gauge: discs in the central half of width and height

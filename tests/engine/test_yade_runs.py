@@ -100,6 +100,16 @@ def test_triaxial_holds_sigma3_and_is_stronger_than_uct(runs):
     assert tri["peak_MPa"] > uct["peak_MPa"]
 
 
+def test_a_confined_test_stops_after_its_failure_not_at_the_first_dip_of_its_deviator(runs):
+    # a 1% drop stops the test at its first dip past a failure's deviator: a frictional packing
+    # fails no lower than sigma3 (Kp - 1), here at least 0.5 sigma3 (yade.CONTROLS); without that
+    # guard this run stopped at a deviator of 0.83 MPa, at 55,000 of its 165,000 steps
+    _, result, _, deviator = load(runs["triaxial_2_stop_at_1pct"], "triaxial")
+    assert result["stop_reason"] == "post_peak_drop"
+    assert deviator.max() >= yade.CONTROLS["min_peak_deviator_over_sigma3"] * 2.0, deviator.max()
+    assert deviator[-1] < 0.99 * deviator.max()
+
+
 def test_counts_match_eq_2_3_and_the_specimen_is_reported(runs):
     _, result, _, _ = load(runs["uct"], "uct")
     n_fine, n_coarse = specimen.particle_counts(SPEC)

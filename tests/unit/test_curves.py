@@ -53,6 +53,14 @@ def test_too_few_points_give_nan_not_a_number():
     assert np.isnan(m.E_MPa)
 
 
+def test_a_strain_that_defines_no_line_gives_nan_not_an_error():
+    # a gauge that lost its discs reads NaN strains; a gauge that never moves reads one strain
+    _, load = synthetic_curve(E=400.0)
+    for strain in (np.full(len(load), np.nan), np.zeros(len(load))):
+        m = curves.elastic_modulus(strain, load)
+        assert np.isnan(m.E_MPa) and np.isnan(m.R2) and m.n_points >= 3
+
+
 def test_poisson_ratio_recovers_the_lateral_slope_in_compression_and_tension():
     strain, load = synthetic_curve()
     lateral = -0.2 * strain                      # compression positive: the sides expand

@@ -46,6 +46,7 @@ P = {
     'ks_over_kn': 0.8333333333333334,
     'local_damping': 0.7,
     'max_axial_strain': 0.05,
+    'min_peak_deviator_over_sigma3': 0.5,
     'min_strain_for_stop': 0.0005,
     'packing_csv': 'specimen/packing.csv',
     'pbond_update_interval': 100,
@@ -651,6 +652,10 @@ def resume():
     loop_start = time.time()
 
 
+# a confined specimen's deviator dips at the first bursts of breaks, long before it fails; a
+# frictional packing fails no lower than sigma3 (Kp - 1), Kp = tan^2(45 deg + phi / 2), half of
+# sigma3 at phi = 11.5 deg: a lower peak is no failure
+min_peak_load = P['min_peak_deviator_over_sigma3'] * P['sigma3_Pa']
 resumed_at_iter = None
 if os.path.exists(CHECKPOINT):
     resume()
@@ -865,10 +870,10 @@ while True:
             vtk_snapshot('peak', eps_a)
         peak_load = load
     elif (bonds_at_loading - len(intact) >= min_breaks_post_peak
-          and abs(eps_a) >= P['min_strain_for_stop']
+          and abs(eps_a) >= P['min_strain_for_stop'] and peak_load >= min_peak_load
           and load < (1.0 - P['post_peak_drop']) * peak_load):
-        # post-peak only once bonds have broken while loading and the specimen has strained:
-        # load noise at the start is no peak
+        # post-peak only once bonds have broken while loading, the specimen has strained and a
+        # confined one carries a failure's deviator: load noise at the start is no peak
         stop_reason = 'post_peak_drop'
         break
     if abs(eps_a) >= P['max_axial_strain']:
