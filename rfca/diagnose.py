@@ -58,6 +58,9 @@ SCREEN_STEP = 0.15        # a base parameter's screening step in its unit coordi
 TRUST_STEPS = 2.0         # how many steps (or probe strengths) from the base a fit may go
 POWER = 0.9               # the power at which an effect's smallest detectable size is given
 SIZE_OF_INTEREST = 0.2    # the effect size (largest relative move of a quantity) power is quoted at
+# the bounded least squares: small dense problems, where BVLS's active set is exact and trf
+# iterates to a tolerance, far slower once a bound is active (bench/diagnosis_speed.py)
+LSQ_METHOD = "bvls"
 POROSITY_SLOPE_KEY = "porosity_slope_per_H"   # the knob measured densities speak of
 RESULT_FILE, TOML_FILE = "diagnosis.json", "with_effect.toml"
 STAGES = ("base", "screen", "confirm")
@@ -250,7 +253,7 @@ class Surrogate:
         and 0 at the edge, so the penalized minimum lies on the side the data chose."""
         from scipy.optimize import lsq_linear
         lo, hi = self.bounds[0][cols].copy(), self.bounds[1][cols].copy()
-        x = lsq_linear(aw, dw, (lo, hi)).x
+        x = lsq_linear(aw, dw, (lo, hi), method=LSQ_METHOD).x
         extra_a, extra_d = [], []
         for k, c in enumerate(cols):
             if c not in self.priors:
@@ -266,7 +269,8 @@ class Surrogate:
             extra_d.append(edge / sd)
         if not extra_a:
             return x
-        return lsq_linear(np.vstack([aw, extra_a]), np.concatenate([dw, extra_d]), (lo, hi)).x
+        return lsq_linear(np.vstack([aw, extra_a]), np.concatenate([dw, extra_d]), (lo, hi),
+                          method=LSQ_METHOD).x
 
     def prior_penalty(self, x: np.ndarray, cols: list[int]) -> float:
         """The priors' -2 log density at x (0 inside their ranges)."""

@@ -228,28 +228,27 @@ def from_results(results: pd.DataFrame, quantities: tuple[str, ...]) -> pd.DataF
     return pd.DataFrame(rows, columns=[*LONG_COLUMNS, "std"])
 
 
-def _simulated(results: pd.DataFrame, test: str, h: float, s3: float) -> tuple[pd.DataFrame, str]:
-    """The done runs of one measured condition. A uniaxial measurement takes the simulated UCT
-    and, where a campaign has none at that H, its unconfined biaxial test (never both averaged:
-    their boundary conditions differ)."""
-    done = results[(results["status"] == "done") & np.isclose(results["fine_fraction"], h)
-                   & np.isclose(results["sigma3_MPa"], s3)]
-    sim = done[done["test"] == test]
-    biaxial = done[done["test"] == "triaxial"]
-    if sim.empty and test == "uct" and not biaxial.empty:
-        sim, test = biaxial, "triaxial"
-    return sim, test
-
-
 def replicates(results: pd.DataFrame, measured: Measured) -> tuple[pd.DataFrame, list[str]]:
     """The simulated value of every measured row, run by run: one row per measured row, one
-    column per seed (NaN where a run is missing or failed), and the simulated test of each row."""
+    column per seed (NaN where a run is missing or failed), and the simulated test of each row.
+    A uniaxial measurement takes the simulated UCT and, where a campaign has none at that H, its
+    unconfined biaxial test (never both averaged: their boundary conditions differ)."""
+    done = results[results["status"] == "done"]
+    # numpy masks, not a pandas selection per row: a diagnosis matches its rows after every point
+    h, s3, test = (done[c].to_numpy() for c in ("fine_fraction", "sigma3_MPa", "test"))
     rows, tests = [], []
     for m in measured.table.itertuples(index=False):
-        sim, sim_test = _simulated(results, m.test, m.fine_fraction, m.sigma3_MPa)
-        values = pd.to_numeric(sim[m.quantity], errors="coerce") if len(sim) else pd.Series([])
-        seeds = sim["seed"] if "seed" in sim else range(len(sim))   # a table without seeds: by row
-        rows.append(dict(zip(seeds, values)) if len(sim) else {})
+        at = np.isclose(h, m.fine_fraction) & np.isclose(s3, m.sigma3_MPa)
+        pick, sim_test = at & (test == m.test), m.test
+        if not pick.any() and m.test == "uct" and (at & (test == "triaxial")).any():
+            pick, sim_test = at & (test == "triaxial"), "triaxial"
+        if pick.any():
+            values = pd.to_numeric(pd.Series(done[m.quantity].to_numpy()[pick]), errors="coerce")
+            # a table without seeds: by row
+            seeds = done["seed"].to_numpy()[pick] if "seed" in done else range(int(pick.sum()))
+            rows.append(dict(zip(seeds, values)))
+        else:
+            rows.append({})
         tests.append(sim_test)
     return pd.DataFrame(rows, index=measured.table.index).sort_index(axis=1), tests
 

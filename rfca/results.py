@@ -15,7 +15,7 @@ import pandas as pd
 from . import __version__
 from .errors import InputError
 from .runspec import RunSpec
-from .workspace import read_status, staging_alive, write_json_atomic, write_text_atomic
+from .workspace import read_status, staging_alive, write_text_atomic
 
 PLAN_FILE = "plan.json"
 RESULT_COLUMNS = ["test", "fine_fraction", "sigma3_MPa", "seed", "E_MPa", "E_R2", "E_gauge_MPa",
@@ -42,8 +42,11 @@ def write_plan(campaign_dir: Path, entries: Iterable[dict], source: str) -> None
     every point keeps them, not its specs) and the campaign file beside it."""
     campaign_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(campaign_dir / "campaign.toml", source)
-    write_json_atomic(campaign_dir / PLAN_FILE, {"rfca_version": __version__,
-                                                  "runs": list(entries)})
+    # a run a line: json's C encoder (an indented dump takes its pure-Python one, seconds for a
+    # diagnosis's growing plan), and still a file to read and diff
+    runs = ",\n".join(json.dumps(e, sort_keys=True, allow_nan=False) for e in entries)
+    write_text_atomic(campaign_dir / PLAN_FILE,
+                      f'{{"rfca_version": {json.dumps(__version__)}, "runs": [\n{runs}\n]}}\n')
 
 
 def read_plan(campaign_dir: Path) -> list[RunSpec]:
