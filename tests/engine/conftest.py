@@ -60,11 +60,3 @@ def runs(tmp_path_factory) -> dict[str, Path]:
             future.result()
     return {name: root / name for name in RUNS}
 
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """The session's runs are made inside the first test that asks for them, so that test's
-    timeout must hold them too: 17 tiny runs, about 3 min on idle cores, over the default 15 min
-    beside a DEM job (which then errored every test that shares them)."""
-    for item in items:
-        if "runs" in getattr(item, "fixturenames", ()) and item.get_closest_marker("timeout") is None:
-            item.add_marker(pytest.mark.timeout(2700))
