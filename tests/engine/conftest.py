@@ -59,4 +59,3 @@ def runs(tmp_path_factory) -> dict[str, Path]:
         for future in futures:
             future.result()
     return {name: root / name for name in RUNS}
-
