@@ -24,9 +24,12 @@ Two parts, in one invocation:
                                               [--cases fine_bond_strength=0.6,none,...]
                                               [--synthetic-trials 100] [--sizes 0.05,0.1,...]
                                               [--predict-seeds 16,32] [--powered-repeats 1]
+                                              [--archive ARCHIVE]
 
 A rerun with the same DIR continues where it stopped: it keeps a power curve made with the same
-arguments, and adds cases given after the done ones.
+arguments, and adds cases given after the done ones. With --archive every finished run (truth,
+screen, reruns) is kept small in ARCHIVE and restored from there, so that on a fresh machine a
+twin longer than the machine's life reruns only what no archive holds.
 Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes it).
 """
 from __future__ import annotations
@@ -55,12 +58,13 @@ def truth_seeds(trial: int, k: int) -> tuple[int, ...]:
     return tuple(range(101 + k * trial, 101 + k * (trial + 1)))
 
 
-def measure(root: Path, base: campaign.Campaign, case: str, trial: int, k: int) -> Path:
+def measure(root: Path, base: campaign.Campaign, case: str, trial: int, k: int,
+            archive: Path | None = None) -> Path:
     """A trial's "measured" data (its truth runs, content-addressed: a rerun reads them)."""
     name, _, value = case.partition("=")
     options = base.options if name == "none" else effects.effect(name).options(float(value),
                                                                                base.options)
-    with RunPool() as pool:
+    with RunPool(layout="analysis", archive=archive) as pool:   # as a diagnosis keeps its runs
         data = diagnose.twin_measurements(replace(base, options=options), truth_seeds(trial, k),
                                           QUANTITIES, NOISE, 7 + trial, root / "truth", pool,
                                           root / "specimens")
@@ -69,16 +73,17 @@ def measure(root: Path, base: campaign.Campaign, case: str, trial: int, k: int) 
     return path
 
 
-def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int, k: int) -> dict:
+def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int, k: int,
+              archive: Path | None = None) -> dict:
     name = case.partition("=")[0]
     seeds = truth_seeds(trial, k)
-    path = measure(root, base, case, trial, k)
+    path = measure(root, base, case, trial, k, archive)
     out = root / f"trial-{trial}"
     if trial and not out.exists():
         shutil.copytree(root / "trial-0" / "runs", out / "runs", copy_function=os.link)
     problem = diagnose.problem_from(path, base, None, None, k)
     started = time.time()
-    s = diagnose.Diagnosis(problem, out, root / "specimens").run()
+    s = diagnose.Diagnosis(problem, out, root / "specimens").run(archive=archive)
     return {"case": case, "trial": trial, "truth_seeds": list(seeds),
             "named": s["named_effect"], "not_separable_from": s["not_separable_from"],
             "verdict": s["verdict"], "gap_before_pct": s["gap_before"],
@@ -105,13 +110,16 @@ def hidden_strength(s, e: effects.Effect, col: int, size: float) -> float | None
 
 
 def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
-                sizes: tuple[float, ...] = SIZES, predict: tuple[int, ...] = ()) -> dict:
+                sizes: tuple[float, ...] = SIZES, predict: tuple[int, ...] = (),
+                archive: Path | None = None) -> dict:
     """Synthetic twins on the first trial's real screen (see the module docstring); with
     ``predict``, the analytic power the same screen would give at those seeds a side (each row's
     noise 2 x its seed variance / K + the measurement's: a prediction, not a run)."""
     problem = diagnose.problem_from(root / "measured-0.csv", base, None, None, k)
     out = root / "trial-0"
-    with RunPool() as pool:   # every run is done: nothing starts
+    # the base and screening runs are made here, kept as a diagnosis keeps them: its trial 0
+    # reuses them
+    with RunPool(layout="analysis", report_runs=problem.report_runs(), archive=archive) as pool:
         def obs(point, rows=None, tests=None, seeds=None):
             return diagnose.observe(problem, point, out, pool, root / "specimens", rows, tests,
                                     seeds)
@@ -186,7 +194,10 @@ def main() -> None:
                         help="after --cases, this many trials of each effect whose analytic "
                         "power at 20%% is at least 0.9, hidden at the 20%% size, and as many "
                         "of the base model (no effect)")
+    parser.add_argument("--archive", default=None,
+                        help="keep every finished run small here and restore from it (rfca.archive)")
     args = parser.parse_args()
+    archive = Path(args.archive).resolve() if args.archive else None
     root = Path(args.out).resolve()
     root.mkdir(parents=True, exist_ok=True)
     base = campaign.load(Path(args.base))
@@ -204,10 +215,10 @@ def main() -> None:
              "sizes": list(sizes), "predict_seeds": list(predict)}
     # a curve made with the same arguments is kept: its synthetic trials take tens of minutes
     if record.get("power_curve", {}).get("arguments") != asked:
-        measure(root, base, cases[0], 0, args.seeds)
+        measure(root, base, cases[0], 0, args.seeds, archive)
         record["power_curve"] = {"arguments": asked,
                                  **power_curve(root, base, args.synthetic_trials, args.seeds,
-                                               sizes, predict)}
+                                               sizes, predict, archive)}
         record_path.write_text(json.dumps(record, indent=1))
     cases += powered_cases(record["power_curve"], args.powered_repeats)
     done = {t["trial"]: t["case"] for t in record["dem_trials"]}
@@ -216,7 +227,7 @@ def main() -> None:
             parser.error(f"trial {trial} in {record_path} is {done[trial]}, not {case}: "
                          "give the cases it was run with first")
         if trial not in done:   # a rerun continues where it stopped
-            record["dem_trials"].append(dem_trial(root, base, case, trial, args.seeds))
+            record["dem_trials"].append(dem_trial(root, base, case, trial, args.seeds, archive))
             record_path.write_text(json.dumps(record, indent=1))
         print(record["dem_trials"][trial], flush=True)
 

@@ -1,13 +1,14 @@
 """Finished runs kept small enough to commit, and restored from there into a campaign.
 
-A paper-size campaign outlasts a session, and a machine is not kept from one day to the next:
-``rfca campaign FILE --archive DIR`` copies each run's records into DIR/<run hash>/ as it
-finishes (records and decks verbatim, its figures drawn; curve, cracks and engine log gzipped; the
-particles and one contact snapshot, rounded and gzipped, only for the run the report draws per
-H) and, before running, restores every archived run of the plan that the campaign directory
-lacks, so that a rerun on a fresh machine runs only what is missing. An archived run leaves out
-the specimen, the raw engine tables, the VTK series and the checkpoints (``archive.json`` says
-so); its numbers (result.json, curve.csv) are the run's own, to the byte.
+A paper-size campaign or a long diagnosis outlasts a session, and a machine is not kept from one
+day to the next: with ``--archive DIR`` (``rfca campaign``, ``rfca diagnose``; executor.RunPool)
+each run's records are copied into DIR/<run hash>/ as it finishes (records and decks verbatim;
+curve, cracks and engine log gzipped; a campaign's run with its figures drawn; the particles and
+one contact snapshot, rounded and gzipped, only for the runs a report draws) and, before running,
+every archived run the directory lacks is restored, so that a rerun on a fresh machine runs only
+what is missing. An archived run leaves out the specimen, the raw engine tables, the VTK series
+and the checkpoints (``archive.json`` says so); its numbers (result.json, curve.csv) are the
+run's own, to the byte.
 """
 from __future__ import annotations
 
@@ -69,7 +70,12 @@ def save(run: Path, archive: Path, drawn: bool) -> Path:
             with open(run / name, "rb") as src, gzip.open(staging / f"{name}.gz", "wb") as dst:
                 shutil.copyfileobj(src, dst)
             kept.append(name)
-    if not all((run / name).is_file() for name in FIGURES):   # a campaign's run draws none
+        elif (run / f"{name}.gz").is_file():   # a run that keeps what the analysis reads
+            shutil.copy2(run / f"{name}.gz", staging / f"{name}.gz")
+            kept.append(name)
+    # a campaign's run draws none; a run reduced to what an analysis reads (executor.keep_analysis)
+    # is archived as it is, its figures left to be drawn from the curve if they are wanted
+    if (run / "curve.csv").is_file() and not all((run / name).is_file() for name in FIGURES):
         from .report import run_figures
         kept += [p.name for p in run_figures(run, staging)]
     rounded = []
@@ -105,10 +111,11 @@ def restore(copy: Path, run: Path) -> None:
     publish(staging, run)
 
 
-def sync(specs: list[RunSpec], out: Path, archive: Path) -> list[str]:
+def sync(specs: list[RunSpec], out: Path, archive: Path, drawn: set[str]) -> list[str]:
     """Restore the archived runs of ``specs`` that ``out`` lacks, and archive the done runs of
-    ``out`` that ``archive`` lacks; returns the hashes restored."""
-    drawn, restored = drawn_runs(specs), []
+    ``out`` that ``archive`` lacks (with the tables a report draws for those in ``drawn``);
+    returns the hashes restored."""
+    restored = []
     for s in specs:
         h = s.run_hash()
         run, copy = results.run_dir(out, h), archive / h

@@ -390,18 +390,20 @@ class Calibration:
 
     def run(self, budget: int, scheduler: str | None = None, workers: int | None = None,
             say=None, validate: bool = True, dashboard: bool = False,
-            layout: str = "analysis") -> dict:
+            layout: str = "analysis", archive: Path | None = None) -> dict:
         """Evaluate until converged or ``budget`` evaluations, then write the results; with
         ``validate``, also run calibrated.toml (every measured H, the calibration's seeds) into
         this directory and compare it with every measured row. ``layout``: what each finished
-        run keeps (executor.RUN_LAYOUTS; by default what the calibration reads)."""
+        run keeps (executor.RUN_LAYOUTS; by default what the calibration reads); ``archive``:
+        where each finished run is kept small and restored from (executor.RunPool)."""
         say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self.check_inputs()
         self.evaluations.mkdir(exist_ok=True)
         shutil.copyfile(self.problem.targets.source, self.out / "measured.csv")
         evaluated: list[dict] = []
         started = time.time()
-        with RunPool(scheduler, workers, dashboard=dashboard, layout=layout) as pool:
+        with RunPool(scheduler, workers, dashboard=dashboard, layout=layout,
+                     archive=archive) as pool:
             for index in range(budget):
                 path = self.record(index)
                 rec = json.loads(path.read_text()) if path.exists() else None

@@ -179,6 +179,9 @@ DASHBOARD_HELP = ("serve Dask's dashboard on 127.0.0.1 (default: no HTTP server;
 KEEP_RUNS_HELP = ("what each finished run keeps: 'analysis' (default), what this command reads "
                   "(records, curve, cracks; no VTK, raw tables or contact tables), or 'all', "
                   "every file of a campaign's run")
+ARCHIVE_HELP = ("keep each finished run small in ARCHIVE/<run hash>/ (records, decks, curves: "
+                "small enough to commit) and restore archived runs before running, so work "
+                "longer than one machine's life reruns only what is missing")
 
 
 def _specimen_spec(args: argparse.Namespace) -> specimen.SpecimenSpec:
@@ -314,7 +317,8 @@ def _calibrate(args: argparse.Namespace) -> int:
     budget = validate.number("--budget", args.budget, 1, 500, integer=True)
     summary = calibrate.Calibration(problem, Path(args.out), args.specimen_cache).run(
         budget, scheduler=args.scheduler, workers=_workers(args), validate=not args.no_validate,
-        dashboard=args.dashboard, layout=args.keep_runs)
+        dashboard=args.dashboard, layout=args.keep_runs,
+        archive=Path(args.archive) if args.archive else None)
     print(("converged" if summary["converged"] else "NOT converged (best evaluation shown)")
           + f" after {summary['evaluations']} evaluations, {summary['runs']} DEM runs")
     for name, value in summary["parameters"].items():
@@ -344,7 +348,7 @@ def _diagnose(args: argparse.Namespace) -> int:
               else validate.number("--budget-runs", args.budget_runs, 1, 10**6, integer=True))
     summary = diagnose.Diagnosis(problem, Path(args.out), args.specimen_cache).run(
         budget, scheduler=args.scheduler, workers=_workers(args), dashboard=args.dashboard,
-        layout=args.keep_runs)
+        layout=args.keep_runs, archive=Path(args.archive) if args.archive else None)
     print(diagnose.summary_text(summary))
     print(f"wrote {Path(args.out) / diagnose.RESULT_FILE}"
           + (f", {diagnose.TOML_FILE}" if summary["named_effect"] else "") + ", diagnosis.png")
@@ -505,10 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="specimen cache directory shared by several campaigns (default: "
                       "OUT/specimens); a specimen's key holds only what shapes its packing")
     camp.add_argument("--archive", default=None,
-                      help="keep each finished run small in ARCHIVE/<run hash>/ (records, curves, "
-                      "figures: small enough to commit) and restore archived runs before "
-                      "running, so a campaign longer than one machine's life reruns only what "
-                      "is missing")
+                      help=ARCHIVE_HELP + " (a campaign's runs with their figures)")
     camp.add_argument("--restore-only", action="store_true",
                       help="with --archive: restore its runs, then fit and report what is done, "
                       "running nothing")
@@ -549,6 +550,7 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--dashboard", action="store_true", help=DASHBOARD_HELP)
     cal.add_argument("--keep-runs", choices=executor.RUN_LAYOUTS, default="analysis",
                      help=KEEP_RUNS_HELP)
+    cal.add_argument("--archive", default=None, help=ARCHIVE_HELP)
     cal.set_defaults(func=_calibrate)
 
     dia = _command(sub, "diagnose")
@@ -573,6 +575,7 @@ def build_parser() -> argparse.ArgumentParser:
     dia.add_argument("--dashboard", action="store_true", help=DASHBOARD_HELP)
     dia.add_argument("--keep-runs", choices=executor.RUN_LAYOUTS, default="analysis",
                      help=KEEP_RUNS_HELP)
+    dia.add_argument("--archive", default=None, help=ARCHIVE_HELP)
     dia.set_defaults(func=_diagnose)
 
     st = _command(sub, "status")

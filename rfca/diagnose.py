@@ -152,6 +152,11 @@ class Problem:
     def base_point(self) -> dict:
         return {"parameters": self.base_values(), "effect": None}
 
+    def report_runs(self) -> set[str]:
+        """The base campaign's runs a report draws (one per H): they keep their particles and
+        contact table."""
+        return archive.drawn_runs(self.specs(self.base_point()))
+
 
 @dataclass
 class Observation:
@@ -620,9 +625,11 @@ class Diagnosis:
 
     def run(self, budget_runs: int | None = None, scheduler: str | None = None,
             workers: int | None = None, say=None, dashboard: bool = False,
-            layout: str = "analysis") -> dict:
+            layout: str = "analysis", archive: Path | None = None) -> dict:
         """Run the stages (resuming what is on disk) and write the diagnosis. ``layout``: what
-        each finished run keeps (executor.RUN_LAYOUTS; by default what the diagnosis reads)."""
+        each finished run keeps (executor.RUN_LAYOUTS; by default what the diagnosis reads);
+        ``archive``: where each finished run is kept small and restored from
+        (executor.RunPool)."""
         say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         p = self.problem
         plan = p.planned_runs()
@@ -645,9 +652,8 @@ class Diagnosis:
                 f"runs done{eta})")
 
         # the report draws the base campaign's runs (results.csv below)
-        drawn = archive.drawn_runs(p.specs(p.base_point()))
         with RunPool(scheduler, workers, dashboard=dashboard, layout=layout,
-                     report_runs=drawn) as pool:
+                     report_runs=p.report_runs(), archive=archive) as pool:
             def obs(point, rows=None, tests=None, seeds=None):
                 # the plan holds every run so far: 'rfca status DIR' follows the diagnosis
                 specs = p.specs(point, rows, tests, seeds)

@@ -174,14 +174,20 @@ class RunPool:
     reached with Dask's own security configuration (distributed.comm.tls.*; docs/security-and-
     disk.md). ``dask_config``: the embedded cluster's Dask settings (default QUIET_DASK; {} for
     Dask's own). ``layout``: what each finished run keeps (RUN_LAYOUTS); ``report_runs``: the
-    run hashes a report will draw, which keep their particles and contact table in any layout."""
+    run hashes a report will draw, which keep their particles and contact table in any layout.
+    ``archive``: a directory that keeps every finished run small (rfca.archive), each run
+    archived as it ends and restored from there before it would be run again, so that work
+    longer than a machine's life (a campaign, a calibration, a diagnosis) reruns only what no
+    archive holds."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None,
                  dask_config: dict | None = None, dashboard: bool = False,
-                 layout: str = "all", report_runs: set[str] = frozenset()) -> None:
+                 layout: str = "all", report_runs: set[str] = frozenset(),
+                 archive: Path | None = None) -> None:
         self.scheduler, self.workers = scheduler, workers or os.cpu_count() or 1
         self.dask_config = QUIET_DASK if dask_config is None else dask_config
         self.dashboard, self.layout, self.report_runs = dashboard, layout, set(report_runs)
+        self.archive = None if archive is None else Path(archive).resolve()
         self._client = self._cluster = self._config = None
 
     def __enter__(self) -> "RunPool":
@@ -223,11 +229,14 @@ class RunPool:
                            worker=worker, security=security, silence_logs=logging.WARN)
 
     def run(self, specs: list[RunSpec], out: Path, specimen_cache: Path, retries: int = 1,
-            progress: str = "bar", archive: Path | None = None) -> None:
+            progress: str = "bar") -> None:
         """Run every spec not yet done into ``out``/runs/<hash>, the specimens built once each
-        in ``specimen_cache`` (shared by every caller that names the same cache). With an
-        ``archive``, each run is archived as it finishes (rfca.archive)."""
-        drawn = archive_.drawn_runs(specs) if archive is not None else self.report_runs
+        in ``specimen_cache`` (shared by every caller that names the same cache). With the
+        pool's ``archive``, the archived runs ``out`` lacks are restored first, the done runs
+        the archive lacks are archived, and each run is archived as it finishes."""
+        drawn = self.report_runs
+        if self.archive is not None:
+            archive_.sync(specs, out, self.archive, drawn)
         todo = [s for s in specs if results.run_state(out, s.run_hash())[0] != "done"]
         bar = Progress(progress, total=len(specs), done=len(specs) - len(todo),
                        workers=self.workers)
@@ -254,8 +263,9 @@ class RunPool:
             for future in as_completed(futures):
                 run_hash = futures[future]
                 if future.status == "finished":
-                    if archive is not None:
-                        archive_.save(results.run_dir(out, run_hash), archive, run_hash in drawn)
+                    if self.archive is not None:
+                        archive_.save(results.run_dir(out, run_hash), self.archive,
+                                      run_hash in drawn)
                     bar.update(run_hash, "done")
                 else:
                     exc = future.exception()
@@ -291,14 +301,14 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
         raise InputError("out", str(out), "a new or empty directory, or one written by rfca (a "
                          "campaign, calibration or diagnosis directory)")
     results.write_plan(out, map(results.plan_entry, specs), campaign.source)
-    archive = None if archive is None else Path(archive).resolve()
-    if archive is not None:
-        archive_.sync(specs, out, archive)
-    now = [s for s in specs if only_h is None or s.specimen.fine_fraction in only_h]
-    if now:
-        with RunPool(scheduler, workers, dashboard=dashboard) as pool:
+    with RunPool(scheduler, workers, dashboard=dashboard, report_runs=archive_.drawn_runs(specs),
+                 archive=archive) as pool:
+        if archive is not None:   # the whole plan, also what --only-H leaves for later
+            archive_.sync(specs, out, pool.archive, pool.report_runs)
+        now = [s for s in specs if only_h is None or s.specimen.fine_fraction in only_h]
+        if now:
             pool.run(now, out, Path(specimen_cache or out / "specimens").resolve(),
-                     campaign.retries, progress, archive)
+                     campaign.retries, progress)
     table = results.write_tables(out, specs)
     post_process(out, campaign, table)
     return table

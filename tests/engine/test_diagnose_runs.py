@@ -2,9 +2,11 @@
 hidden effect on other seeds than the diagnosis', plus 3% noise, handed to `rfca diagnose` with
 the base campaign. A strong hidden effect is named and the held-out gap shrinks; data without
 one name none; measured at two H only, binder dilution and fine bond strength come out as not
-separable. The diagnoses share their screening runs (copied: runs are content-addressed)."""
+separable. The diagnoses share their screening runs (copied: runs are content-addressed). A
+diagnosis with an archive, taken to a fresh machine, restores its runs and names the same."""
 from __future__ import annotations
 
+import gzip
 import os
 import shutil
 from dataclasses import replace
@@ -95,3 +97,27 @@ def test_binder_dilution_and_fine_bond_strength_are_not_separable_on_two_H(setti
     assert {s["named_effect"], *s["not_separable_from"]} == {"binder_dilution",
                                                              "fine_bond_strength"}, s["verdict"]
     assert "not separable" in s["verdict"]
+
+
+def test_a_diagnosis_taken_to_a_fresh_machine_by_its_archive_runs_no_engine_and_names_the_same(
+        setting, hidden):
+    root, base = setting
+    problem = diagnose.problem_from(root / "twin-0.csv", base, TRIED, None, SEEDS)
+    archive = root / "archive"
+    # the finished diagnosis, resumed with an archive: nothing is left to run, every run archived
+    diagnose.Diagnosis(problem, root / "diagnosis-0", root / "specimens").run(archive=archive)
+    fresh = root / "fresh-machine"
+    s = diagnose.Diagnosis(problem, fresh / "diagnosis", fresh / "specimens").run(archive=archive)
+    # no specimen was built, so no engine started: every run came back from the archive
+    assert not any((fresh / "specimens").glob("*/specimen.json"))
+    restored = list((fresh / "diagnosis" / "runs").glob("*/archive.json"))
+    assert len(restored) == s["runs"] == hidden["runs"]
+
+    def verdict(d):
+        return (d["named_effect"], d["not_separable_from"], d["gap_before"], d["gap_after"],
+                [(c["effect"], c["value"], c["score_gain"]) for c in d["candidates"]])
+    assert verdict(s) == verdict(hidden)
+    # a run reduced to what the analysis reads comes back with its curve, to the byte
+    run = restored[0].parent
+    with gzip.open(root / "diagnosis-0" / "runs" / run.name / "curve.csv.gz", "rb") as original:
+        assert (run / "curve.csv").read_bytes() == original.read()
