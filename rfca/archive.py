@@ -8,7 +8,10 @@ one contact snapshot, rounded and gzipped, only for the runs a report draws) and
 every archived run the directory lacks is restored, so that a rerun on a fresh machine runs only
 what is missing. An archived run leaves out the specimen, the raw engine tables, the VTK series
 and the checkpoints (``archive.json`` says so); its numbers (result.json, curve.csv) are the
-run's own, to the byte.
+run's own, to the byte. A run of calibration or diagnosis (executor.RUN_LAYOUTS "analysis")
+leaves out its curve too, unless a report draws it: those analyses read only result.json, and a
+confined quick test's curve (about 7,000 records) is 0.7 MB gzipped, twenty times its records;
+its deck reruns it.
 """
 from __future__ import annotations
 
@@ -49,9 +52,10 @@ def drawn_runs(specs: list[RunSpec]) -> set[str]:
     return set(representative_runs(plan).values()) if len(plan) else set()
 
 
-def save(run: Path, archive: Path, drawn: bool) -> Path:
+def save(run: Path, archive: Path, drawn: bool, curve: bool = True) -> Path:
     """Copy the finished run at ``run`` into ``archive``/<hash>/, with the tables the report
-    draws if ``drawn``; returns the copy."""
+    draws if ``drawn``, and its curve (and, for a campaign's run, its figures) if ``curve``;
+    returns the copy."""
     status = read_status(run)
     if status is None or status.get("status") != "done":
         raise ValueError(f"{run} is not a finished run")
@@ -59,23 +63,28 @@ def save(run: Path, archive: Path, drawn: bool) -> Path:
     final = archive / status["run_hash"]
     staging = staging_dir(final)
     decks = list(get_engine(spec.engine).test_inputs(spec))
-    kept = []
+    kept, taken = [], set()   # the archive's names; the run's files they come from
     for name in (*VERBATIM, *decks):
         if (run / name).is_file():
             (staging / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(run / name, staging / name)
             kept.append(name)
+            taken.add(name)
     for name in GZIPPED:
+        if name == "curve.csv" and not curve:
+            continue
         if (run / name).is_file():
             with open(run / name, "rb") as src, gzip.open(staging / f"{name}.gz", "wb") as dst:
                 shutil.copyfileobj(src, dst)
-            kept.append(name)
         elif (run / f"{name}.gz").is_file():   # a run that keeps what the analysis reads
             shutil.copy2(run / f"{name}.gz", staging / f"{name}.gz")
-            kept.append(name)
+        else:
+            continue
+        kept.append(name)
+        taken |= {name, f"{name}.gz"}
     # a campaign's run draws none; a run reduced to what an analysis reads (executor.keep_analysis)
     # is archived as it is, its figures left to be drawn from the curve if they are wanted
-    if (run / "curve.csv").is_file() and not all((run / name).is_file() for name in FIGURES):
+    if curve and (run / "curve.csv").is_file() and not all((run / n).is_file() for n in FIGURES):
         from .report import run_figures
         kept += [p.name for p in run_figures(run, staging)]
     rounded = []
@@ -86,7 +95,7 @@ def save(run: Path, archive: Path, drawn: bool) -> Path:
                          compression={"method": "gzip", "mtime": 0})
             rounded.append(name)
     left_out = sorted(str(p.relative_to(run)) for p in run.rglob("*")
-                      if p.is_file() and str(p.relative_to(run)) not in {*kept, *rounded})
+                      if p.is_file() and str(p.relative_to(run)) not in {*taken, *kept, *rounded})
     write_json_atomic(staging / ARCHIVE_FILE, {
         "run_hash": status["run_hash"], "kept": kept + rounded,
         "rounded": {name: DRAWN_FLOAT_FORMAT for name in rounded},
@@ -111,10 +120,11 @@ def restore(copy: Path, run: Path) -> None:
     publish(staging, run)
 
 
-def sync(specs: list[RunSpec], out: Path, archive: Path, drawn: set[str]) -> list[str]:
+def sync(specs: list[RunSpec], out: Path, archive: Path, drawn: set[str],
+         curves: bool = True) -> list[str]:
     """Restore the archived runs of ``specs`` that ``out`` lacks, and archive the done runs of
-    ``out`` that ``archive`` lacks (with the tables a report draws for those in ``drawn``);
-    returns the hashes restored."""
+    ``out`` that ``archive`` lacks (with the tables a report draws for those in ``drawn``, and
+    the curves of all if ``curves``, else of those in ``drawn``); returns the hashes restored."""
     restored = []
     for s in specs:
         h = s.run_hash()
@@ -125,5 +135,5 @@ def sync(specs: list[RunSpec], out: Path, archive: Path, drawn: set[str]) -> lis
             restore(copy, run)
             restored.append(h)
         elif done_here and not archived:
-            save(run, archive, h in drawn)
+            save(run, archive, h in drawn, curves or h in drawn)
     return restored

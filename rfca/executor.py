@@ -234,9 +234,9 @@ class RunPool:
         in ``specimen_cache`` (shared by every caller that names the same cache). With the
         pool's ``archive``, the archived runs ``out`` lacks are restored first, the done runs
         the archive lacks are archived, and each run is archived as it finishes."""
-        drawn = self.report_runs
+        drawn, curves = self.report_runs, self.layout == "all"   # rfca.archive: whose curve
         if self.archive is not None:
-            archive_.sync(specs, out, self.archive, drawn)
+            archive_.sync(specs, out, self.archive, drawn, curves)
         todo = [s for s in specs if results.run_state(out, s.run_hash())[0] != "done"]
         bar = Progress(progress, total=len(specs), done=len(specs) - len(todo),
                        workers=self.workers)
@@ -265,7 +265,7 @@ class RunPool:
                 if future.status == "finished":
                     if self.archive is not None:
                         archive_.save(results.run_dir(out, run_hash), self.archive,
-                                      run_hash in drawn)
+                                      run_hash in drawn, curves or run_hash in drawn)
                     bar.update(run_hash, "done")
                 else:
                     exc = future.exception()

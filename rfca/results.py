@@ -93,13 +93,18 @@ def results_table(campaign_dir: Path, specs: list[RunSpec]) -> pd.DataFrame:
 
 
 def curves_table(campaign_dir: Path, table: pd.DataFrame) -> pd.DataFrame:
-    """Every done run's curve in one long table keyed by run_hash, H, sigma3, test and seed."""
+    """Every done run's curve in one long table keyed by run_hash, H, sigma3, test and seed (a run
+    restored without its curve adds no rows)."""
     frames = []
     for row in table[table["status"] == "done"].itertuples():
         run = Path(campaign_dir) / row.run_dir
-        # gzipped in the runs of calibration and diagnosis (executor.keep_analysis)
-        curve = pd.read_csv(run / "curve.csv" if (run / "curve.csv").is_file()
-                            else run / "curve.csv.gz")
+        # gzipped in the runs of calibration and diagnosis (executor.keep_analysis); absent from
+        # theirs restored from an archive that left it out (rfca.archive)
+        path = next((run / name for name in ("curve.csv", "curve.csv.gz")
+                     if (run / name).is_file()), None)
+        if path is None:
+            continue
+        curve = pd.read_csv(path)
         curve.insert(0, "run_hash", row.run_hash)
         curve.insert(1, "test", row.test)
         curve.insert(2, "fine_fraction", row.fine_fraction)

@@ -117,7 +117,14 @@ def test_a_diagnosis_taken_to_a_fresh_machine_by_its_archive_runs_no_engine_and_
         return (d["named_effect"], d["not_separable_from"], d["gap_before"], d["gap_after"],
                 [(c["effect"], c["value"], c["score_gain"]) for c in d["candidates"]])
     assert verdict(s) == verdict(hidden)
-    # a run reduced to what the analysis reads comes back with its curve, to the byte
-    run = restored[0].parent
-    with gzip.open(root / "diagnosis-0" / "runs" / run.name / "curve.csv.gz", "rb") as original:
-        assert (run / "curve.csv").read_bytes() == original.read()
+    # every run comes back with its result, to the byte; only the runs the report draws (one
+    # per H) with their curve, which no analysis reads and which is most of a run's bytes
+    drawn = problem.report_runs()
+    for copy in restored:
+        run, original = copy.parent, root / "diagnosis-0" / "runs" / copy.parent.name
+        assert (run / "result.json").read_bytes() == (original / "result.json").read_bytes()
+        assert (run / "curve.csv").is_file() == (run.name in drawn)
+        if run.name in drawn:
+            with gzip.open(original / "curve.csv.gz", "rb") as curve:
+                assert (run / "curve.csv").read_bytes() == curve.read()
+    assert len(drawn) == 3 and (fresh / "diagnosis" / "report" / "index.html").is_file()
