@@ -1,6 +1,7 @@
 """The runs of calibration and diagnosis keep what their analysis reads: records, deck, log,
 cracks and the curve (gzipped, the same table); the results tables read them as they read a
-campaign's runs."""
+campaign's runs. Archived, they leave out the curve unless a report draws them, and come back
+with their results."""
 from __future__ import annotations
 
 import gzip
@@ -8,7 +9,7 @@ import json
 
 import pandas as pd
 
-from rfca import executor, results, specimen
+from rfca import archive, executor, results, specimen
 from rfca.runspec import LoadingSpec, RunSpec
 from rfca.workspace import disk_bytes, gzip_in_place
 
@@ -26,6 +27,7 @@ def fake_run(tmp_path):
     for name in RECORDS + LEFT_OUT:
         (run / name).parent.mkdir(parents=True, exist_ok=True)
         (run / name).write_text(f"{name}\n")
+    (run / "spec.json").write_text(json.dumps(SPEC.to_dict()))
     (run / "status.json").write_text(json.dumps({"status": "done", "run_hash": SPEC.run_hash()}))
     (run / "result.json").write_text(json.dumps({"n_bonds_broken": 3, "peak_MPa": 1.5}))
     pd.DataFrame({"iter": range(0, 5000, 10), "axial_strain": [i * 1e-6 for i in range(500)],
@@ -52,6 +54,29 @@ def test_a_run_the_report_draws_keeps_its_particles_and_contact_table(tmp_path):
     run = fake_run(tmp_path)
     executor.keep_analysis(run, SPEC, drawn=True)
     assert (run / "particles.csv").is_file() and (run / "contacts_peak.csv").is_file()
+
+
+def test_an_analysis_run_is_archived_without_its_curve_unless_drawn_and_restores_its_result(
+        tmp_path):
+    run = fake_run(tmp_path / "diagnosis")
+    curve = (run / "curve.csv").read_bytes()
+    executor.keep_analysis(run, SPEC, drawn=False)
+    for kept_curve in (False, True):
+        copy = archive.save(run, tmp_path / f"archive-{kept_curve}", drawn=False, curve=kept_curve)
+        assert (copy / "curve.csv.gz").is_file() == kept_curve
+        assert not list(copy.glob("*.png"))   # no figures drawn for an analysis run
+        record = json.loads((copy / archive.ARCHIVE_FILE).read_text())
+        assert ("curve.csv.gz" in record["left_out"]) != kept_curve
+        assert "cracks.csv" in record["kept"] and "uct.py" in record["kept"]
+        fresh = tmp_path / f"fresh-{kept_curve}"
+        archive.restore(copy, results.run_dir(fresh, SPEC.run_hash()))
+        table = results.results_table(fresh, [SPEC])
+        assert table["status"].tolist() == ["done"] and table["peak_MPa"].tolist() == [1.5]
+        restored = results.run_dir(fresh, SPEC.run_hash())
+        assert (restored / "result.json").read_bytes() == (run / "result.json").read_bytes()
+        assert len(results.curves_table(fresh, table)) == (500 if kept_curve else 0)
+        if kept_curve:
+            assert (restored / "curve.csv").read_bytes() == curve
 
 
 def test_gzip_in_place_gives_the_same_bytes_for_the_same_content(tmp_path):
