@@ -5,6 +5,7 @@ site_dir: site
 strict: true
 exclude_docs: |
   hooks/
+  diagnosis-quick-confined/archive/
 hooks:
   - docs/hooks/reference.py
 validation:
