@@ -7,6 +7,7 @@ diagnosis with an archive, taken to a fresh machine, restores its runs and names
 from __future__ import annotations
 
 import gzip
+import json
 import os
 import shutil
 from dataclasses import replace
@@ -112,11 +113,13 @@ def test_a_diagnosis_taken_to_a_fresh_machine_by_its_archive_runs_no_engine_and_
     assert not any((fresh / "specimens").glob("*/specimen.json"))
     restored = list((fresh / "diagnosis" / "runs").glob("*/archive.json"))
     assert len(restored) == s["runs"] == hidden["runs"]
-
-    def verdict(d):
-        return (d["named_effect"], d["not_separable_from"], d["gap_before"], d["gap_after"],
-                [(c["effect"], c["value"], c["score_gain"]) for c in d["candidates"]])
-    assert verdict(s) == verdict(hidden)
+    # the same diagnosis, every number of it: the effect named, each candidate's fit and power,
+    # the held-out reruns' gaps (only its wall time differs)
+    first, moved = (json.loads((d / diagnose.RESULT_FILE).read_text())
+                    for d in (root / "diagnosis-0", fresh / "diagnosis"))
+    assert {k: v for k, v in moved.items() if k != "wall_s"} == \
+        {k: v for k, v in first.items() if k != "wall_s"}
+    assert (s["named_effect"], s["gap_after"]) == (hidden["named_effect"], hidden["gap_after"])
     # every run comes back with its result, to the byte; only the runs the report draws (one
     # per H) with their curve, which no analysis reads and which is most of a run's bytes
     drawn = problem.report_runs()
