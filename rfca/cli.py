@@ -179,9 +179,9 @@ DASHBOARD_HELP = ("serve Dask's dashboard on 127.0.0.1 (default: no HTTP server;
 KEEP_RUNS_HELP = ("what each finished run keeps: 'analysis' (default), what this command reads "
                   "(records, curve, cracks; no VTK, raw tables or contact tables), or 'all', "
                   "every file of a campaign's run")
-ARCHIVE_HELP = ("keep each finished run small in ARCHIVE/<run hash>/ (records, decks, curves: "
-                "small enough to commit) and restore archived runs before running, so work "
-                "longer than one machine's life reruns only what is missing")
+ARCHIVE_HELP = ("keep each finished run small in ARCHIVE/<run hash>/ (records and deck, small "
+                "enough to commit) and restore archived runs before running, so work longer "
+                "than one machine's life reruns only what is missing")
 
 
 def _specimen_spec(args: argparse.Namespace) -> specimen.SpecimenSpec:
@@ -509,7 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="specimen cache directory shared by several campaigns (default: "
                       "OUT/specimens); a specimen's key holds only what shapes its packing")
     camp.add_argument("--archive", default=None,
-                      help=ARCHIVE_HELP + " (a campaign's runs with their figures)")
+                      help=ARCHIVE_HELP + "; each run with its curve and figures")
     camp.add_argument("--restore-only", action="store_true",
                       help="with --archive: restore its runs, then fit and report what is done, "
                       "running nothing")
@@ -550,7 +550,8 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--dashboard", action="store_true", help=DASHBOARD_HELP)
     cal.add_argument("--keep-runs", choices=executor.RUN_LAYOUTS, default="analysis",
                      help=KEEP_RUNS_HELP)
-    cal.add_argument("--archive", default=None, help=ARCHIVE_HELP)
+    cal.add_argument("--archive", default=None, help=ARCHIVE_HELP + "; without the curves, "
+                     "which a calibration does not read")
     cal.set_defaults(func=_calibrate)
 
     dia = _command(sub, "diagnose")
@@ -575,7 +576,8 @@ def build_parser() -> argparse.ArgumentParser:
     dia.add_argument("--dashboard", action="store_true", help=DASHBOARD_HELP)
     dia.add_argument("--keep-runs", choices=executor.RUN_LAYOUTS, default="analysis",
                      help=KEEP_RUNS_HELP)
-    dia.add_argument("--archive", default=None, help=ARCHIVE_HELP)
+    dia.add_argument("--archive", default=None, help=ARCHIVE_HELP + "; the curve only of a run "
+                     "the report draws")
     dia.set_defaults(func=_diagnose)
 
     st = _command(sub, "status")

@@ -234,7 +234,8 @@ class RunPool:
         in ``specimen_cache`` (shared by every caller that names the same cache). With the
         pool's ``archive``, the archived runs ``out`` lacks are restored first, the done runs
         the archive lacks are archived, and each run is archived as it finishes."""
-        drawn, curves = self.report_runs, self.layout == "all"   # rfca.archive: whose curve
+        # an analysis run's copy keeps its curve only if a report draws it (rfca.archive)
+        drawn, curves = self.report_runs, self.layout == "all"
         if self.archive is not None:
             archive_.sync(specs, out, self.archive, drawn, curves)
         todo = [s for s in specs if results.run_state(out, s.run_hash())[0] != "done"]
