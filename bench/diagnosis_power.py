@@ -30,7 +30,8 @@ A rerun with the same DIR continues where it stopped: it keeps a power curve mad
 arguments, and adds cases given after the done ones. With --archive every finished run (truth,
 screen, reruns) is kept small in ARCHIVE and restored from there, so that on a fresh machine a
 twin longer than the machine's life reruns only what no archive holds.
-Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes it).
+Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes it);
+``--table DIR/diagnosis_power.json`` prints its power table as docs/validation/diagnosis.md gives it.
 """
 from __future__ import annotations
 
@@ -162,7 +163,49 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
                           "analytic_power": None if e is None
                           else analytic[e.name]["power"][f"{size:g}"]}
             print(key, curve[key], flush=True)
-    return {"curve": curve, "detectability": analytic, "predicted_at_seeds": predicted}
+    t = problem.table   # the seed scatter the curve rests on, as the docs quote it
+    scatter = {f"{test} {sigma3:g} MPa {quantity}": float(np.sqrt(seed_var[idx[0]]))
+               for (test, sigma3, quantity), idx
+               in t.groupby(["test", "sigma3_MPa", "quantity"]).indices.items()}
+    return {"curve": curve, "detectability": analytic, "predicted_at_seeds": predicted,
+            "seed_sd_log": scatter}
+
+
+def table(record: dict) -> str:
+    """The power table of a record, in markdown: per effect and size the rate named correctly in
+    the synthetic trials (in brackets the analytic power), the smallest size named with 90%
+    power, the noise variance reduction 90% at 20% needs, and the predicted power at 20% at more
+    seeds a side; then the false positives and the seed scatter."""
+    pc = record["power_curve"]
+    sizes = pc.get("arguments", {}).get("sizes") or sorted(
+        {c["size"] for c in pc["curve"].values() if c["effect"]})
+    size = f"{diagnose.SIZE_OF_INTEREST:g}"
+    predicted = pc.get("predicted_at_seeds", {})
+    head = (["effect", *(f"{100 * x:g}%" for x in sizes), "smallest size named with 90% power",
+             f"noise variance reduction for 90% at {100 * float(size):g}%"]
+            + [f"{100 * float(size):g}% at {k} seeds" for k in predicted])
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, d in pc["detectability"].items():
+        cells = []
+        for x in sizes:
+            c = pc["curve"].get(f"{name}@{x:g}")
+            cells.append("beyond range" if c is None
+                         else f"{c['named_rate']:.2f} ({c['analytic_power']:.2f})")
+        smallest = d["detectable_size"]
+        cells.append("-" if smallest is None else f"{100 * smallest:.0f}%"
+                     + ("" if d["detectable_within_range"] else " (beyond range)"))
+        reduction = d["noise_reduction_needed"]
+        cells.append("-" if reduction is None else f"{reduction:.1f}x")
+        cells += [f"{predicted[k][name][size]:.2f}" for k in predicted]
+        lines.append("| " + " | ".join([name, *cells]) + " |")
+    none = pc["curve"]["none"]
+    lines.append(f"\nFalse positives on no-effect synthetic data: "
+                 f"{round(none['wrong_rate'] * none['trials'])} of {none['trials']} "
+                 f"({none['wrong_rate']:.2f}).")
+    if "seed_sd_log" in pc:
+        lines.append("Seed scatter (sd of the log, pooled over H): " + ", ".join(
+            f"{row} {sd:.3f}" for row, sd in pc["seed_sd_log"].items()) + ".")
+    return "\n".join(lines)
 
 
 def powered_cases(curve: dict, repeats: int) -> list[str]:
@@ -178,7 +221,10 @@ def powered_cases(curve: dict, repeats: int) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--out", required=True)
+    parser.add_argument("--out", help="the twin's directory (created or continued)")
+    parser.add_argument("--table", metavar="RECORD", default=None,
+                        help="print the power table of a diagnosis_power.json in markdown, and "
+                        "run nothing")
     parser.add_argument("--base", default=str(BASE), help="the twin's base campaign")
     parser.add_argument("--seeds", type=int, default=4,
                         help="seeds a side: the diagnosis' 1..K and each trial's truth")
@@ -197,6 +243,11 @@ def main() -> None:
     parser.add_argument("--archive", default=None,
                         help="keep every finished run small here and restore from it (rfca.archive)")
     args = parser.parse_args()
+    if args.table:
+        print(table(json.loads(Path(args.table).read_text())))
+        return
+    if not args.out:
+        parser.error("--out DIR is needed (or --table RECORD)")
     archive = Path(args.archive).resolve() if args.archive else None
     root = Path(args.out).resolve()
     root.mkdir(parents=True, exist_ok=True)
