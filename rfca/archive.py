@@ -2,7 +2,7 @@
 
 A paper-size campaign or a long diagnosis outlasts a session, and a machine is not kept from one
 day to the next: with ``--archive DIR`` (``rfca campaign``, ``rfca diagnose``; executor.RunPool)
-each run's records are copied into DIR/<run hash>/ as it finishes (records and decks verbatim;
+each run's records are copied into DIR/<run hash>/ as it finishes (records verbatim; decks,
 curve, cracks and engine log gzipped; a campaign's run with its figures drawn; the particles and
 one contact snapshot, rounded and gzipped, only for the runs a report draws) and, before running,
 every archived run the directory lacks is restored, so that a rerun on a fresh machine runs only
@@ -64,13 +64,13 @@ def save(run: Path, archive: Path, drawn: bool, curve: bool = True) -> Path:
     staging = staging_dir(final)
     decks = list(get_engine(spec.engine).test_inputs(spec))
     kept, taken = [], set()   # the archive's names; the run's files they come from
-    for name in (*VERBATIM, *decks):
+    for name in VERBATIM:
         if (run / name).is_file():
             (staging / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(run / name, staging / name)
             kept.append(name)
             taken.add(name)
-    for name in GZIPPED:
+    for name in (*GZIPPED, *decks):   # a deck is ~45 kB of Python that gzips threefold
         if name == "curve.csv" and not curve:
             continue
         if (run / name).is_file():

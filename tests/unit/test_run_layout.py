@@ -74,6 +74,8 @@ def test_an_analysis_run_is_archived_without_its_curve_unless_drawn_and_restores
         assert table["status"].tolist() == ["done"] and table["peak_MPa"].tolist() == [1.5]
         restored = results.run_dir(fresh, SPEC.run_hash())
         assert (restored / "result.json").read_bytes() == (run / "result.json").read_bytes()
+        assert (copy / "uct.py.gz").is_file()   # the deck, gzipped, reruns the run
+        assert (restored / "uct.py").read_bytes() == (run / "uct.py").read_bytes()
         assert len(results.curves_table(fresh, table)) == (500 if kept_curve else 0)
         if kept_curve:
             assert (restored / "curve.csv").read_bytes() == curve
