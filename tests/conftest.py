@@ -21,6 +21,18 @@ def reference_csv(name: str) -> pd.DataFrame:
 
 requires_yade = pytest.mark.skipif(shutil.which("yade") is None, reason="yade is not installed")
 
+# The certified fewer-steps loading (docs/validation/paper-tests.md#fewer-steps-certified; the
+# engine test test_density_scaling_and_a_fast_start_cut_the_steps_and_stay_quasi_static certifies
+# it on `tiny`): the engine tests of whole diagnoses and calibrations load with it, a third of
+# the plain steps, since they test the analysis, not the loading rate.
+FEWER_STEPS = {"density_scaling": 2.0, "fast_rate_factor": 2.0}
+
+
+def with_fewer_steps(base):
+    """``base`` (a campaign.Campaign) loading with FEWER_STEPS."""
+    from dataclasses import replace
+    return replace(base, loading={**base.loading, **FEWER_STEPS})
+
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Groups for pytest-xdist's ``--dist loadgroup`` (scripts/test.sh): an engine test file's

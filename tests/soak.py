@@ -14,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from rfca import results
+from tests.conftest import FEWER_STEPS
 
 BIN = Path(sys.executable).parent
 STAGES = ("start", "layer", "seating", "test", "after")   # "start": no engine running yet
@@ -211,7 +212,8 @@ DIAGNOSIS_EFFECT = "fine_bond_strength"
 
 
 def diagnosis_setting(root: Path, params: tuple[str, ...] = ()) -> list[str]:
-    """A small twin diagnosis: uniaxial tests on tiny specimens at three H, two seeds, one effect
+    """A small twin diagnosis: uniaxial tests on tiny specimens at three H, two seeds, with the
+    certified fewer steps (tests/conftest.py FEWER_STEPS), one effect
     tried (the fine bond strength) and the base parameters ``params`` (--param texts; default:
     rfca's for the peak and the modulus, 36 runs in all); its "measured" data are
     rfca's own runs with a weaker fine bond (0.5) on seeds 100 and 101 plus 3% noise. Writes the
@@ -224,7 +226,9 @@ def diagnosis_setting(root: Path, params: tuple[str, ...] = ()) -> list[str]:
     tests = 'tests = ["uct", "tension", "triaxial"]'
     assert tests in text, "campaigns/diagnose_tiny.toml lists other tests"
     base_file = root / "base.toml"
-    base_file.write_text(text.replace(tests, 'tests = ["uct"]'))
+    loading = "[loading]\n" + "".join(f"{k} = {v}\n" for k, v in FEWER_STEPS.items())
+    assert "[loading]\n" in text, "campaigns/diagnose_tiny.toml has no [loading] section"
+    base_file.write_text(text.replace(tests, 'tests = ["uct"]').replace("[loading]\n", loading))
     base = campaign.load(base_file)
     hidden = effects.effect(DIAGNOSIS_EFFECT).options(0.5, base.options)
     measured = root / "measured.csv"

@@ -18,10 +18,10 @@ import pytest
 
 from rfca import campaign, diagnose, effects
 from rfca.executor import RunPool
-from tests.conftest import requires_yade
+from tests.conftest import requires_yade, with_fewer_steps
 
-# the shared screen (about 100 tiny runs) is built inside the first test: 6 min on two idle
-# cores, three times that on a loaded machine
+# the shared screen (about 100 tiny runs, with the certified fewer steps) is built inside the
+# first test
 pytestmark = [pytest.mark.engine, requires_yade, pytest.mark.timeout(3600)]
 
 BASE = Path(__file__).resolve().parents[2] / "campaigns" / "diagnose_tiny.toml"
@@ -34,7 +34,7 @@ def setting(tmp_path_factory):
     root = tmp_path_factory.mktemp("diagnose")
     base = campaign.load(BASE)
     # uniaxial and tension at three H on two seeds: the cheapest twin that has an H pattern
-    base = replace(base, tests=("uct", "tension"), seeds=(1, 2))
+    base = with_fewer_steps(replace(base, tests=("uct", "tension"), seeds=(1, 2)))
     return root, base
 
 
