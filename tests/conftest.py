@@ -3,10 +3,14 @@ of tests a run on several pytest workers keeps on one worker."""
 from __future__ import annotations
 
 import shutil
+import tomllib
 from pathlib import Path
 
 import pandas as pd
 import pytest
+import tomli_w
+
+from rfca.campaign import Campaign, parse
 
 # The paper's tables the tests check against: copies of ../shared/reference (the transcription
 # beside the project checkout), so that they run on any clone; test_reference_copies checks them.
@@ -28,10 +32,20 @@ requires_yade = pytest.mark.skipif(shutil.which("yade") is None, reason="yade is
 FEWER_STEPS = {"density_scaling": 2.0, "fast_rate_factor": 2.0}
 
 
-def with_fewer_steps(base):
-    """``base`` (a campaign.Campaign) loading with FEWER_STEPS."""
-    from dataclasses import replace
-    return replace(base, loading={**base.loading, **FEWER_STEPS})
+def fewer_steps_toml(path: Path, **campaign_keys) -> str:
+    """The campaign file ``path`` as TOML loading with FEWER_STEPS, its [campaign] keys set to
+    ``campaign_keys``."""
+    data = tomllib.loads(path.read_text())
+    data.setdefault("loading", {}).update(FEWER_STEPS)
+    data["campaign"].update(campaign_keys)
+    return tomli_w.dumps(data)
+
+
+def load_with_fewer_steps(path: Path, **campaign_keys) -> Campaign:
+    """The campaign ``path`` with FEWER_STEPS (fewer_steps_toml), its source that TOML: what a
+    calibration or diagnosis writes from it (calibrated.toml, with_effect.toml) loads alike."""
+    text = fewer_steps_toml(path, **campaign_keys)
+    return parse(tomllib.loads(text), where=str(path), source=text, base=path.parent)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

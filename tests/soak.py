@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from rfca import results
-from tests.conftest import FEWER_STEPS
+from tests.conftest import fewer_steps_toml
 
 BIN = Path(sys.executable).parent
 STAGES = ("start", "layer", "seating", "test", "after")   # "start": no engine running yet
@@ -213,22 +213,17 @@ DIAGNOSIS_EFFECT = "fine_bond_strength"
 
 def diagnosis_setting(root: Path, params: tuple[str, ...] = ()) -> list[str]:
     """A small twin diagnosis: uniaxial tests on tiny specimens at three H, two seeds, with the
-    certified fewer steps (tests/conftest.py FEWER_STEPS), one effect
-    tried (the fine bond strength) and the base parameters ``params`` (--param texts; default:
-    rfca's for the peak and the modulus, 36 runs in all); its "measured" data are
+    certified fewer steps (tests/conftest.py FEWER_STEPS), one effect tried (the fine bond
+    strength) and the base parameters ``params`` (--param texts; default: rfca's for the peak and
+    the modulus, 36 runs in all); its "measured" data are
     rfca's own runs with a weaker fine bond (0.5) on seeds 100 and 101 plus 3% noise. Writes the
     base campaign and the data into ``root``; returns `rfca diagnose` without --out."""
     from dataclasses import replace
 
     from rfca import campaign, diagnose, effects
     from rfca.executor import RunPool
-    text = (ROOT / "campaigns" / "diagnose_tiny.toml").read_text()
-    tests = 'tests = ["uct", "tension", "triaxial"]'
-    assert tests in text, "campaigns/diagnose_tiny.toml lists other tests"
     base_file = root / "base.toml"
-    loading = "[loading]\n" + "".join(f"{k} = {v}\n" for k, v in FEWER_STEPS.items())
-    assert "[loading]\n" in text, "campaigns/diagnose_tiny.toml has no [loading] section"
-    base_file.write_text(text.replace(tests, 'tests = ["uct"]').replace("[loading]\n", loading))
+    base_file.write_text(fewer_steps_toml(ROOT / "campaigns" / "diagnose_tiny.toml", tests=["uct"]))
     base = campaign.load(base_file)
     hidden = effects.effect(DIAGNOSIS_EFFECT).options(0.5, base.options)
     measured = root / "measured.csv"

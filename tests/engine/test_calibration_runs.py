@@ -11,7 +11,7 @@ import pytest
 
 from rfca import calibrate, campaign, executor, results
 from rfca import measured as rfca_measured
-from tests.conftest import requires_yade, with_fewer_steps
+from tests.conftest import load_with_fewer_steps, requires_yade
 
 pytestmark = [pytest.mark.engine, requires_yade]
 
@@ -23,7 +23,7 @@ SEEDS = 2
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
     root = tmp_path_factory.mktemp("calibration")
-    base = with_fewer_steps(campaign.load(BASE))
+    base = load_with_fewer_steps(BASE)
     truth = replace(base.with_values(TRUTH), seeds=tuple(range(1, SEEDS + 1)))
     table = executor.run_campaign(truth, root / "truth", progress="quiet",
                                   specimen_cache=root / "specimens")

@@ -18,7 +18,7 @@ import pytest
 
 from rfca import campaign, diagnose, effects
 from rfca.executor import RunPool
-from tests.conftest import requires_yade, with_fewer_steps
+from tests.conftest import load_with_fewer_steps, requires_yade
 
 # the shared screen (about 100 tiny runs, with the certified fewer steps) is built inside the
 # first test
@@ -32,10 +32,8 @@ SEEDS = 2
 @pytest.fixture(scope="module")
 def setting(tmp_path_factory):
     root = tmp_path_factory.mktemp("diagnose")
-    base = campaign.load(BASE)
     # uniaxial and tension at three H on two seeds: the cheapest twin that has an H pattern
-    base = with_fewer_steps(replace(base, tests=("uct", "tension"), seeds=(1, 2)))
-    return root, base
+    return root, load_with_fewer_steps(BASE, tests=["uct", "tension"], seeds=[1, 2])
 
 
 def twin(root: Path, base, hidden: dict[str, float], trial: int) -> dict:
