@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from . import measured, specimen, validate
@@ -64,6 +64,8 @@ class Campaign:
     lab_conversion: measured.Conversion = measured.Conversion()
     test_threads: int = 1
     fit_bootstrap: int = 0
+    # [loading.<test>]: keys of [loading] set for one test only (a setting certified for some tests)
+    loading_by_test: dict[str, dict] = field(default_factory=dict)
 
     def run_specs(self, engine_version: str = "") -> list[RunSpec]:
         """Every run of the campaign, in a stable order."""
@@ -75,7 +77,8 @@ class Campaign:
                  engine_version: str = "") -> RunSpec:
         """The run of this campaign's specimen, material, options and loading at one condition."""
         spec = specimen.profile(self.profile).specimen(fine_fraction, seed=seed, **self.specimen)
-        loading = LoadingSpec(test=test, sigma3_MPa=sigma3_MPa, **self.loading)
+        loading = LoadingSpec(test=test, sigma3_MPa=sigma3_MPa,
+                              **{**self.loading, **self.loading_by_test.get(test, {})})
         return RunSpec(specimen=spec, loading=loading, material=self.material,
                        options=self.options, engine=self.engine, engine_version=engine_version,
                        timeout_s=self.timeout_s, test_threads=self.test_threads)
@@ -206,14 +209,22 @@ def parse(data: dict, where: str = "campaign", source: str = "", base: Path = Pa
         except InputError as exc:
             raise InputError(key("lab_data"), c["lab_data"], f"{CAMPAIGN_KEYS['lab_data']} "
                              f"({exc})", where) from None
-    sections = {s: section_values(s, data.get(s, {}), where) for s in SECTION_TYPES}
+    raw = {s: data.get(s, {}) for s in SECTION_TYPES}
+    by_test = {}
+    if isinstance(raw["loading"], dict):   # [loading.<test>] tables: keys for one test only
+        by_test = {t: raw["loading"][t] for t in TESTS if t in raw["loading"]}
+        raw["loading"] = {k: v for k, v in raw["loading"].items() if k not in by_test}
+    sections = {s: section_values(s, v, where) for s, v in raw.items()}
+    loading_by_test = {t: section_values("loading", v, where, name=f"loading.{t}")
+                       for t, v in by_test.items()}
     campaign = Campaign(name=name, engine=engine, profile=profile, tests=tests,
                         fine_fractions=h_list, sigma3_MPa=s3_list, seeds=seeds, timeout_s=timeout,
                         retries=retries, after=after, specimen=sections["specimen"],
                         material=Material(**sections["material"]),
                         options=ModelOptions(**sections["options"]), loading=sections["loading"],
                         source=source, lab_data=lab, lab_conversion=conversion,
-                        test_threads=threads, fit_bootstrap=fit_bootstrap)
+                        test_threads=threads, fit_bootstrap=fit_bootstrap,
+                        loading_by_test=loading_by_test)
     try:   # the expansion checks what only the combination can (e.g. layers against coarse size)
         campaign.run_specs()
     except InputError as exc:
@@ -233,17 +244,21 @@ def _unique_list(name: str, value: object, where: str) -> list:
     return value
 
 
-def section_values(section: str, values: object, where: str) -> dict:
+def section_values(section: str, values: object, where: str, name: str = "") -> dict:
     """Check a section's keys against its dataclass fields and its values by constructing it
-    (a campaign file's sections, and `rfca run --option`)."""
+    (a campaign file's sections, its [loading.<test>] tables as ``name``, and `rfca run
+    --option`)."""
     cls = SECTION_TYPES[section]
+    name = name or section
     if not isinstance(values, dict):
-        raise InputError(f"[{section}]", values, "a table of keys", where)
+        raise InputError(f"[{name}]", values, "a table of keys", where)
     allowed = [f.name for f in fields(cls) if f.name not in NOT_SETTABLE.get(section, set())]
     for k in values:
         if k not in allowed:
-            raise InputError(f"{section}.{k}", values[k], "one of the keys " + ", ".join(allowed),
-                             where)
+            tables = (f", or a table [loading.<test>] of them for one test ({', '.join(TESTS)})"
+                      if name == "loading" else "")
+            raise InputError(f"{name}.{k}", values[k], "one of the keys " + ", ".join(allowed)
+                             + tables, where)
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
     probe = {"specimen": lambda: specimen.profile("paper").specimen(0.5, **values),
              "loading": lambda: LoadingSpec(test="triaxial", **values),
@@ -251,8 +266,8 @@ def section_values(section: str, values: object, where: str) -> dict:
     try:
         probe[section]()
     except InputError as exc:
-        raise InputError(f"{section}.{exc.field}", exc.value, exc.allowed, where) from None
+        raise InputError(f"{name}.{exc.field}", exc.value, exc.allowed, where) from None
     except TypeError as exc:
-        raise InputError(f"[{section}]", values, f"values of the documented types ({exc})",
+        raise InputError(f"[{name}]", values, f"values of the documented types ({exc})",
                          where) from None
     return values

@@ -88,6 +88,9 @@ def test_bad_campaign_values_name_file_key_and_allowed(tmp_path, edit, key, allo
     ("[options]\nrolling_resistance = 'yes'\n", "options.rolling_resistance", "true or false"),
     ("[loading]\nsigma3_MPa = 0.3\n", "loading.sigma3_MPa", "one of the keys"),
     ("[specimen]\nporosity = 'dense'\n", "specimen.porosity", "a number"),
+    ("[loading.uct]\ndensity_scaling = 0\n", "loading.uct.density_scaling", "[1, "),
+    ("[loading.uct]\nsigma3_MPa = 0.3\n", "loading.uct.sigma3_MPa", "one of the keys"),
+    ("[loading.shear]\ndensity_scaling = 2\n", "loading.shear", "[loading.<test>]"),
     ("[gravity]\ng = 9.81\n", "[gravity]", "[campaign]"),
 ])
 def test_bad_sections_are_refused(tmp_path, extra, key, allowed):
@@ -95,6 +98,15 @@ def test_bad_sections_are_refused(tmp_path, extra, key, allowed):
     with pytest.raises(InputError) as err:
         campaign.load(path)
     assert key in str(err.value) and allowed in str(err.value), str(err.value)
+
+
+def test_a_loading_table_for_one_test_sets_its_keys_for_that_test_only():
+    camp = campaign.parse(__import__("tomllib").loads(
+        GOOD + "[loading]\ndensity_scaling = 2.0\nfast_rate_factor = 2.0\n"
+        "[loading.uct]\nfast_rate_factor = 1.0\n"))
+    loading = {s.loading.test: s.loading for s in camp.run_specs()}
+    assert (loading["uct"].density_scaling, loading["uct"].fast_rate_factor) == (2.0, 1.0)
+    assert (loading["triaxial"].density_scaling, loading["triaxial"].fast_rate_factor) == (2.0, 2.0)
 
 
 def test_missing_required_key(tmp_path):
