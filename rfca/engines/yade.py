@@ -49,6 +49,10 @@ CONTROLS = {
     "consolidation_max_steps": 60000,
     "min_strain_for_stop": 5e-4,   # no post-peak stop before this axial strain (noise at start)
     "min_peak_deviator_over_sigma3": 0.5,   # nor below this peak deviator (a confined failure's)
+    # nor before the axial strain is this share past the peak's, the load still down: a local
+    # break dips the load and an intact specimen regains it (a quick UCT stopped at 0.31 MPa
+    # after 6 breaks, 0.22 of its 1.16 MPa peak; docs/methods.md)
+    "post_peak_strain_window": 0.25,
     "seating_max_steps": 40000,
     "seating_checkpoint_steps": 2000,   # seating steps between checkpoints (a multiple of servo_interval)
     "gauge_fraction": 0.5,         # the strain gauge: discs in the central half of width and height

@@ -44,6 +44,9 @@ def test_curve_rises_peaks_and_softens(runs, name, test):
     assert 0 < stress[quarter] < stress[half] < peak
     # peaks inside the curve, then softens below 80% of the peak
     assert i_peak < len(stress) - 1 and stress[-1] < 0.8 * peak
+    # ... and stays down: the stop waits until the strain is past the peak's by the window, so a
+    # specimen that reloads after a local break goes on to its failure
+    assert strain[-1] >= (1 + yade.CONTROLS["post_peak_strain_window"]) * strain[i_peak]
     assert result["peak_deviator_MPa"] == pytest.approx(peak)
     if test != "tension":   # the peak strength is sigma1 at the deviator's peak
         assert result["peak_MPa"] == pytest.approx(peak + curve["sigma3_MPa"].iloc[i_peak])

@@ -53,6 +53,7 @@ P = {
     'platen_friction_rad': 0.0,
     'porosity_change': 0.0,
     'post_peak_drop': 0.3,
+    'post_peak_strain_window': 0.25,
     'progress_records': 40,
     'record_interval': 25,
     'relax_steps': 4000,
@@ -612,7 +613,7 @@ STATE = ['X_LO', 'X_HI', 'Y_LO', 'Y_HI', 'W0', 'H0', 'X_MID', 'Y_MID', 'walls', 
          'released_contacts', 'bond_rows', 'particle_rows',
          'mean_diameter', 'left_side', 'right_side', 'side_gap0', 'snapshots', 'snapshot_strain',
          'pending_levels', 'vtk_taken', 'vtk_state', 'vtk_next', 'ref', 'gauge_ref', 'curve',
-         'breaks', 'peak_load', 'peak_rows', 'peak_rows_load', 'stop_reason', 'records',
+         'breaks', 'peak_load', 'peak_strain', 'peak_rows', 'peak_rows_load', 'stop_reason', 'records',
          'bonds_at_loading', 'min_breaks_post_peak', 'loading_rate', 'rate_switch', 'target_dt',
          'loaded_s', 'loading_from_iter', 'grip', 'grip_reference', 'grip_start']
 ID_KEYED = ('vtk_state', 'gauge_ref')
@@ -825,6 +826,7 @@ else:
                and abs(O.bodies[i].state.pos[1] - Y_MID) < 0.5 * P['gauge_fraction'] * H0})
     curve = []
     peak_load, peak_rows, peak_rows_load, stop_reason = -float('inf'), None, 0.0, 'max_axial_strain'
+    peak_strain = 0.0
 
     loading_rate = P['strain_rate_per_s'] * P['fast_rate_factor']
     rate_switch = None   # (iter, axial strain) where the platen slowed to the test's rate
@@ -868,12 +870,15 @@ while True:
         if peak_rows is None or (load > 1.02 * peak_rows_load and len(intact) < bonds_at_loading):
             peak_rows, peak_rows_load, snapshot_strain['peak'] = contact_rows(), load, eps_a
             vtk_snapshot('peak', eps_a)
-        peak_load = load
+        peak_load, peak_strain = load, abs(eps_a)
     elif (bonds_at_loading - len(intact) >= min_breaks_post_peak
           and abs(eps_a) >= P['min_strain_for_stop'] and peak_load >= min_peak_load
+          and abs(eps_a) >= (1.0 + P['post_peak_strain_window']) * peak_strain
           and load < (1.0 - P['post_peak_drop']) * peak_load):
-        # post-peak only once bonds have broken while loading, the specimen has strained and a
-        # confined one carries a failure's deviator: load noise at the start is no peak
+        # post-peak only once bonds have broken while loading, the specimen has strained, a
+        # confined one carries a failure's deviator and the drop has lasted: load noise at the
+        # start is no peak, and a specimen that regains its load after a local break (an intact
+        # one reloads within about post_peak_drop x its peak strain) has not failed
         stop_reason = 'post_peak_drop'
         break
     if abs(eps_a) >= P['max_axial_strain']:
