@@ -70,7 +70,10 @@ def test_the_strain_gauge_gives_one_modulus_in_tension_and_compression(runs):
     # the gauge's reference is the loading's start: at the first record (a few steps in) it has
     # strained from zero by less than the platens have (their contacts are the compliant part)
     assert 0.0 < curve["axial_strain_gauge"].iloc[0] < curve["axial_strain"].iloc[0] < 1e-5
-    assert curve["axial_strain_gauge"].iloc[-1] > 0 > curve["lateral_strain_gauge"].iloc[-1]
+    # at the peak the gauge is shortened and widened (after it, the crack may pass beside the
+    # gauge and its block unload)
+    at_peak = curve["deviator_MPa"].idxmax()
+    assert curve["axial_strain_gauge"][at_peak] > 0 > curve["lateral_strain_gauge"][at_peak]
 
 
 @pytest.mark.parametrize("name, test", [("uct", "uct"), ("triaxial", "triaxial"),
@@ -107,10 +110,13 @@ def test_a_confined_test_stops_after_its_failure_not_at_the_first_dip_of_its_dev
     # a 1% drop stops the test at its first dip past a failure's deviator: a frictional packing
     # fails no lower than sigma3 (Kp - 1), here at least 0.5 sigma3 (yade.CONTROLS); without that
     # guard this run stopped at a deviator of 0.83 MPa, at 55,000 of its 165,000 steps
-    _, result, _, deviator = load(runs["triaxial_2_stop_at_1pct"], "triaxial")
-    assert result["stop_reason"] == "post_peak_drop"
+    # (with the strain window this ductile test may instead harden on to the 5% strain limit)
+    _, result, strain, deviator = load(runs["triaxial_2_stop_at_1pct"], "triaxial")
     assert deviator.max() >= yade.CONTROLS["min_peak_deviator_over_sigma3"] * 2.0, deviator.max()
-    assert deviator[-1] < 0.99 * deviator.max()
+    if result["stop_reason"] == "post_peak_drop":
+        assert deviator[-1] < 0.99 * deviator.max()
+    else:
+        assert result["stop_reason"] == "max_axial_strain" and strain[-1] >= 0.0499
 
 
 def test_counts_match_eq_2_3_and_the_specimen_is_reported(runs):
