@@ -304,9 +304,10 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
     results.write_plan(out, map(results.plan_entry, specs), campaign.source)
     with RunPool(scheduler, workers, dashboard=dashboard, report_runs=archive_.drawn_runs(specs),
                  archive=archive) as pool:
-        if archive is not None:   # the whole plan, also what --only-H leaves for later
-            archive_.sync(specs, out, pool.archive, pool.report_runs)
         now = [s for s in specs if only_h is None or s.specimen.fine_fraction in only_h]
+        later = [s for s in specs if only_h is not None and s.specimen.fine_fraction not in only_h]
+        if archive is not None and later:   # pool.run syncs the runs it runs; the tables need these
+            archive_.sync(later, out, pool.archive, pool.report_runs)
         if now:
             pool.run(now, out, Path(specimen_cache or out / "specimens").resolve(),
                      campaign.retries, progress)

@@ -116,7 +116,8 @@ def test_a_confined_test_stops_after_its_failure_not_at_the_first_dip_of_its_dev
     if result["stop_reason"] == "post_peak_drop":
         assert deviator[-1] < 0.99 * deviator.max()
     else:
-        assert result["stop_reason"] == "max_axial_strain" and strain[-1] >= 0.0499
+        cap = RUNS["triaxial_2_stop_at_1pct"].loading.max_axial_strain
+        assert result["stop_reason"] == "max_axial_strain" and strain[-1] >= 0.999 * cap
 
 
 def test_counts_match_eq_2_3_and_the_specimen_is_reported(runs):

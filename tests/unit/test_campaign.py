@@ -197,3 +197,22 @@ def test_the_embedded_pool_hands_its_quiet_housekeeping_to_the_worker_processes(
         seen = pool.client().run(lambda: {k: dask.config.get(k) for k in QUIET_DASK})
     assert list(seen.values()) == [QUIET_DASK]
     assert dask.config.get("distributed.worker.profile.enabled") is True   # put back on exit
+
+
+def test_a_measured_campaign_is_written_from_its_toml_and_a_campaign_changed_in_code_is_refused(
+        tmp_path):
+    from dataclasses import replace
+    from rfca import measured
+    data = tmp_path / "measured.csv"
+    data.write_text("fine_fraction,sigma3_MPa,test,quantity,value\n0.3,0,uct,peak_MPa,1.2\n")
+    lab = measured.read(data)
+    base = campaign.load(write(tmp_path, GOOD + "\n[options]\nfine_stiffness_factor = 1.2\n"))
+    text = campaign.measured_campaign_toml(base, lab, (1, 2), {"material": {
+        "bond_modulus_MPa": 700.0}}, "cal", "measured.csv", "# calibrated\n")
+    (tmp_path / "cal.toml").write_text(text)
+    again = campaign.load(tmp_path / "cal.toml")
+    assert again.material.bond_modulus_MPa == 700.0 and again.options.fine_stiffness_factor == 1.2
+    assert again.tests == ("uct",) and again.fine_fractions == (0.3,) and again.seeds == (1, 2)
+    changed = replace(base, options=replace(base.options, fine_stiffness_factor=1.5))
+    with pytest.raises(ValueError, match="differs from the TOML it was read from"):
+        campaign.measured_campaign_toml(changed, lab, (1,), {}, "cal", "measured.csv", "")
