@@ -36,9 +36,11 @@ RUNS = {
     "triaxial_0": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.0)),
     "triaxial_0.4": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.4)),
     "tension": RunSpec(specimen=SPEC, loading=LoadingSpec(test="tension")),
-    # at 2 MPa the deviator dips by more than 1% at the first breaks, long before the peak
+    # at 2 MPa the deviator dips by more than 1% at the first breaks, long before the peak (it
+    # hardens to 6.8 MPa at 4.5% strain): capped at 2%, well past the first dip, for its cost
     "triaxial_2_stop_at_1pct": RunSpec(specimen=SPEC, loading=LoadingSpec(
-        test="triaxial", sigma3_MPa=2.0, post_peak_drop=0.01, vtk_every=0)),
+        test="triaxial", sigma3_MPa=2.0, post_peak_drop=0.01, vtk_every=0,
+        max_axial_strain=0.02)),
     "uct_H0.1": _tiny(0.1, LoadingSpec(test="uct")),
     "uct_H0.7": _tiny(0.7, LoadingSpec(test="uct")),
     # PFC's parallel bond on the same specimen

@@ -110,7 +110,7 @@ def test_a_confined_test_stops_after_its_failure_not_at_the_first_dip_of_its_dev
     # a 1% drop stops the test at its first dip past a failure's deviator: a frictional packing
     # fails no lower than sigma3 (Kp - 1), here at least 0.5 sigma3 (yade.CONTROLS); without that
     # guard this run stopped at a deviator of 0.83 MPa, at 55,000 of its 165,000 steps
-    # (with the strain window this ductile test may instead harden on to the 5% strain limit)
+    # (with the strain window this ductile test may instead harden on to its strain cap)
     _, result, strain, deviator = load(runs["triaxial_2_stop_at_1pct"], "triaxial")
     assert deviator.max() >= yade.CONTROLS["min_peak_deviator_over_sigma3"] * 2.0, deviator.max()
     if result["stop_reason"] == "post_peak_drop":
