@@ -24,7 +24,7 @@ Two parts, in one invocation:
                                               [--cases fine_bond_strength=0.6,none,...]
                                               [--synthetic-trials 100] [--sizes 0.05,0.1,...]
                                               [--predict-seeds 16,32] [--powered-repeats 1]
-                                              [--archive ARCHIVE]
+                                              [--archive ARCHIVE] [--causes]
 
 A rerun with the same DIR continues where it stopped: it keeps a power curve made with the same
 arguments, and adds cases given after the done ones. With --archive every finished run (truth,
@@ -32,6 +32,9 @@ screen, reruns) is kept small in ARCHIVE and restored from there, so that on a f
 twin longer than the machine's life reruns only what no archive holds.
 Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes it);
 ``--table DIR/diagnosis_power.json`` prints its power table as docs/validation/diagnosis.md gives it.
+With --causes, on a DIR whose power curve is made, it writes DIR/power_causes.json instead of
+running trials: what holds the power down (power_causes) and the power that independent rows,
+more seeds or a smaller base refit are predicted to give.
 """
 from __future__ import annotations
 
@@ -110,23 +113,70 @@ def hidden_strength(s, e: effects.Effect, col: int, size: float) -> float | None
     return (plausible or inside or [None])[0]
 
 
+def first_screen(root: Path, base: campaign.Campaign, k: int, archive: Path | None = None):
+    """The first trial's problem, base observation and surrogate. The base and screening runs
+    are made here if missing, kept as a diagnosis keeps them: its trial 0 reuses them."""
+    problem = diagnose.problem_from(root / "measured-0.csv", base, None, None, k)
+    with RunPool(layout="analysis", report_runs=problem.report_runs(), archive=archive) as pool:
+        def obs(point, rows=None, tests=None, seeds=None):
+            return diagnose.observe(problem, point, root / "trial-0", pool, root / "specimens",
+                                    rows, tests, seeds)
+        b = obs(problem.base_point())
+        return problem, b, diagnose.screen(problem, b, obs)
+
+
+def without_parameter(problem: diagnose.Problem, s: diagnose.Surrogate, name: str):
+    """The problem and surrogate with base parameter ``name`` left out of the refit."""
+    j = [p.name for p in problem.parameters].index(name)
+    keep = [i for i in range(s.A.shape[1]) if i != j]
+    return (replace(problem, parameters=tuple(p for p in problem.parameters if p.name != name)),
+            replace(s, A=s.A[:, keep], var_a=s.var_a[:, keep],
+                    columns=[s.columns[i] for i in keep],
+                    bounds=(s.bounds[0][keep], s.bounds[1][keep]),
+                    priors={i - (i > j): v for i, v in s.priors.items() if i != j}))
+
+
+def power_causes(root: Path, base: campaign.Campaign, k: int, predict: tuple[int, ...] = (),
+                 archive: Path | None = None) -> dict:
+    """What holds the power at 20% down, on the first trial's screen: the row correlation of
+    one specimen's tests (and the design effect it gives), the share of each effect's signature
+    a base refit absorbs, and the analytic power at 20% predicted with the rows independent
+    (every test on its own specimens), at K and ``predict`` seeds a side, with all the base
+    parameters and with each left out. Predictions on the surrogate, not runs."""
+    problem, b, s = first_screen(root, base, k, archive)
+    seed_var = diagnose.pooled_seed_variance(problem, b.log_values)
+    t = problem.table
+    kinds = [f"{r.test} {r.sigma3_MPa:g} MPa {r.quantity}" for r in t.itertuples()]
+    at_h = t["fine_fraction"].to_numpy()
+    pairs = {}
+    for i in range(len(kinds)):
+        for j in range(i + 1, len(kinds)):
+            if at_h[i] == at_h[j] and s.correlation is not None:
+                pairs.setdefault(f"{kinds[i]} ~ {kinds[j]}", []).append(s.correlation[i, j])
+    size = diagnose.SIZE_OF_INTEREST
+
+    def power(prob, sur) -> dict[str, float]:
+        return {n: v["power"][f"{size:g}"] for n, v in diagnose.detectability(prob, sur, (size,)).items()}
+
+    variants = {None: (problem, s), **{p.name: without_parameter(problem, s, p.name)
+                                       for p in problem.parameters}}
+    predicted = [{"seeds": kk, "refit_without": left_out,
+                  "power": power(prob, replace(sur, correlation=None, design_effect=1.0,
+                                               noise=2 * seed_var / kk + NOISE**2))}
+                 for left_out, (prob, sur) in variants.items() for kk in (k, *predict)]
+    return {"design_effect": s.design_effect,
+            "row_correlation": {pair: float(np.mean(v)) for pair, v in pairs.items()},
+            "absorbed_by_base": diagnose.absorbed_by_base(problem, s),
+            "power_as_run": power(problem, s), "power_predicted": predicted}
+
+
 def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
                 sizes: tuple[float, ...] = SIZES, predict: tuple[int, ...] = (),
                 archive: Path | None = None) -> dict:
     """Synthetic twins on the first trial's real screen (see the module docstring); with
     ``predict``, the analytic power the same screen would give at those seeds a side (each row's
     noise 2 x its seed variance / K + the measurement's: a prediction, not a run)."""
-    problem = diagnose.problem_from(root / "measured-0.csv", base, None, None, k)
-    out = root / "trial-0"
-    # the base and screening runs are made here, kept as a diagnosis keeps them: its trial 0
-    # reuses them
-    with RunPool(layout="analysis", report_runs=problem.report_runs(), archive=archive) as pool:
-        def obs(point, rows=None, tests=None, seeds=None):
-            return diagnose.observe(problem, point, out, pool, root / "specimens", rows, tests,
-                                    seeds)
-        b = obs(problem.base_point())
-        s = diagnose.screen(problem, b, obs)
-    k = len(problem.seeds)
+    problem, b, s = first_screen(root, base, k, archive)
     seed_var = diagnose.pooled_seed_variance(problem, b.log_values)
     # a synthetic measurement's noise against the simulated mean: both sides' seeds, correlated
     # as the rows of one specimen are (the DEM's own estimate), and the 3%, independent
@@ -208,6 +258,29 @@ def table(record: dict) -> str:
     return "\n".join(lines)
 
 
+def causes_table(c: dict) -> str:
+    """The power causes (power_causes), in markdown: the design effect and the
+    strongest row correlations, then per effect (columns) the share of its signature the base
+    refit absorbs and the power at 20% as run and as predicted (rows)."""
+    strongest = sorted(c["row_correlation"].items(), key=lambda x: -abs(x[1]))[:6]
+    lines = [f"Design effect {c['design_effect']:.2f}; strongest row correlations of one "
+             "specimen (pooled over H): " + ", ".join(f"{p} {r:.2f}" for p, r in strongest) + ".",
+             ""]
+    names = list(c["power_as_run"])
+    # every seed count with the whole refit; a smaller refit at the most seeds only
+    most = max(p["seeds"] for p in c["power_predicted"])
+    rows = {"absorbed by the base refit": c["absorbed_by_base"],
+            "power at 20%, as run": c["power_as_run"],
+            **{f"independent rows, {p['seeds']} seeds"
+               + (f", the refit without {p['refit_without']}" if p["refit_without"] else ""):
+               p["power"] for p in c["power_predicted"]
+               if p["refit_without"] is None or p["seeds"] == most}}
+    lines += ["| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    lines += ["| " + " | ".join([label, *(f"{r[n]:.2f}" for n in names)]) + " |"
+              for label, r in rows.items()]
+    return "\n".join(lines)
+
+
 def powered_cases(curve: dict, repeats: int) -> list[str]:
     """The trials the naming-rate figure needs: ``repeats`` times, each effect whose analytic
     power at diagnose.SIZE_OF_INTEREST reaches diagnose.POWER hidden at that size (the power
@@ -240,6 +313,11 @@ def main() -> None:
                         help="after --cases, this many trials of each effect whose analytic "
                         "power at 20%% is at least 0.9, hidden at the 20%% size, and as many "
                         "of the base model (no effect)")
+    parser.add_argument("--causes", action="store_true",
+                        help="on a twin whose power curve is made: what holds its power down "
+                        "(row correlation, the base refit's absorption, the power predicted with "
+                        "independent rows and fewer base parameters) into DIR/power_causes.json; "
+                        "runs no trial")
     parser.add_argument("--archive", default=None,
                         help="keep every finished run small here and restore from it (rfca.archive)")
     args = parser.parse_args()
@@ -264,6 +342,13 @@ def main() -> None:
     predict = tuple(int(x) for x in args.predict_seeds.split(",") if x)
     asked = {"first_case": cases[0], "synthetic_trials": args.synthetic_trials,
              "sizes": list(sizes), "predict_seeds": list(predict)}
+    if args.causes:
+        if "power_curve" not in record:
+            parser.error(f"--causes: {record_path} holds no power curve yet; make it first")
+        causes = power_causes(root, base, args.seeds, predict, archive)
+        (root / "power_causes.json").write_text(json.dumps(causes, indent=1))
+        print(causes_table(causes))
+        return
     # a curve made with the same arguments is kept: its synthetic trials take tens of minutes
     if record.get("power_curve", {}).get("arguments") != asked:
         measure(root, base, cases[0], 0, args.seeds, archive)

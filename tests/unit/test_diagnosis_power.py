@@ -30,3 +30,20 @@ def test_the_trials_added_are_the_effects_with_90_percent_power_at_20_percent_th
     strong["detectability"]["binder_dilution"]["power"]["0.2"] = 0.95
     value = strong["curve"]["binder_dilution@0.2"]["value"]
     assert power.powered_cases(strong, 1) == [f"binder_dilution={value:.4g}", "none"]
+
+
+def test_the_confined_twin_power_and_causes_tables_in_the_docs_are_what_the_bench_prints():
+    docs = (ROOT / "docs/validation/diagnosis.md").read_text()
+    record = json.loads((ROOT / "docs/diagnosis-quick-confined/diagnosis_power.json").read_text())
+    causes = json.loads((ROOT / "docs/diagnosis-quick-confined/power_causes.json").read_text())
+    for table in (power.table(record), power.causes_table(causes)):
+        rows = [line for line in table.splitlines() if line.startswith("| ")]
+        assert len(rows) >= 8
+        for row in rows:
+            assert row in docs, row
+    # the predictions: more seeds a side (less noise on every row) never lower the power
+    for left_out in {p["refit_without"] for p in causes["power_predicted"]}:
+        by_seeds = {p["seeds"]: p["power"] for p in causes["power_predicted"]
+                    if p["refit_without"] == left_out}
+        for name in causes["power_as_run"]:
+            assert by_seeds[8][name] <= by_seeds[16][name] <= by_seeds[32][name], (left_out, name)
