@@ -115,10 +115,11 @@ def measured_campaign_toml(base: Campaign, data: "measured.Measured", seeds: tup
     toml = tomllib.loads(base.source)
     # the TOML is the file the campaign was read from: a Campaign changed in code since (say by
     # dataclasses.replace) would be written stale, so its model is checked against its source
-    read = parse({**toml, "campaign": {k: v for k, v in toml["campaign"].items()
-                                       if k != "lab_data"}}, source=base.source)
     model = ("specimen", "material", "options", "loading", "loading_by_test")
-    if any(getattr(read, f) != getattr(base, f) for f in model):
+    read = None if "campaign" not in toml else parse(
+        {**toml, "campaign": {k: v for k, v in toml["campaign"].items() if k != "lab_data"}},
+        source=base.source)
+    if read is None or any(getattr(read, f) != getattr(base, f) for f in model):
         raise ValueError(f"campaign {base.name!r} differs from the TOML it was read from; build "
                          "it from TOML (campaign.parse) to write its calibrated or diagnosed file")
     for section, values in sections.items():
