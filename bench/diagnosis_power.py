@@ -83,8 +83,11 @@ def dem_trial(root: Path, base: campaign.Campaign, case: str, trial: int, k: int
     seeds = truth_seeds(trial, k)
     path = measure(root, base, case, trial, k, archive)
     out = root / f"trial-{trial}"
-    if trial and not out.exists():
-        shutil.copytree(root / "trial-0" / "runs", out / "runs", copy_function=os.link)
+    first = root / "trial-0" / "runs"
+    # trial 0's screen, linked; on a fresh machine without it the diagnosis restores its runs
+    # from the archive
+    if trial and not out.exists() and first.is_dir():
+        shutil.copytree(first, out / "runs", copy_function=os.link)
     problem = diagnose.problem_from(path, base, None, None, k)
     started = time.time()
     s = diagnose.Diagnosis(problem, out, root / "specimens").run(archive=archive)
