@@ -116,6 +116,11 @@ def hidden_strength(s, e: effects.Effect, col: int, size: float) -> float | None
     return (plausible or inside or [None])[0]
 
 
+def noise_at(seed_var: np.ndarray, k: int) -> np.ndarray:
+    """Each row's noise variance at ``k`` seeds a side: both sides' seed scatter and the 3%."""
+    return 2 * seed_var / k + NOISE**2
+
+
 def first_screen(root: Path, base: campaign.Campaign, k: int, archive: Path | None = None):
     """The first trial's problem, base observation and surrogate. The base and screening runs
     are made here if missing, kept as a diagnosis keeps them: its trial 0 reuses them."""
@@ -152,9 +157,10 @@ def power_causes(root: Path, base: campaign.Campaign, k: int, predict: tuple[int
     kinds = [f"{r.test} {r.sigma3_MPa:g} MPa {r.quantity}" for r in t.itertuples()]
     at_h = t["fine_fraction"].to_numpy()
     pairs = {}
-    for i in range(len(kinds)):
-        for j in range(i + 1, len(kinds)):
-            if at_h[i] == at_h[j] and s.correlation is not None:
+    n = len(kinds) if s.correlation is not None else 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            if at_h[i] == at_h[j]:
                 pairs.setdefault(f"{kinds[i]} ~ {kinds[j]}", []).append(s.correlation[i, j])
     size = diagnose.SIZE_OF_INTEREST
 
@@ -165,7 +171,7 @@ def power_causes(root: Path, base: campaign.Campaign, k: int, predict: tuple[int
                                        for p in problem.parameters}}
     predicted = [{"seeds": kk, "refit_without": left_out,
                   "power": power(prob, replace(sur, correlation=None, design_effect=1.0,
-                                               noise=2 * seed_var / kk + NOISE**2))}
+                                               noise=noise_at(seed_var, kk)))}
                  for left_out, (prob, sur) in variants.items() for kk in (k, *predict)]
     return {"design_effect": s.design_effect,
             "row_correlation": {pair: float(np.mean(v)) for pair, v in pairs.items()},
@@ -190,7 +196,7 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
     n_par = len(problem.parameters)
     analytic = diagnose.detectability(problem, s, sizes)
     predicted = {f"{kk}": {name: v["power"] for name, v in diagnose.detectability(
-        problem, replace(s, noise=2 * seed_var / kk + NOISE**2), sizes).items()}
+        problem, replace(s, noise=noise_at(seed_var, kk)), sizes).items()}
         for kk in predict}
     curve = {}
     for j, e in enumerate([None, *problem.effects]):

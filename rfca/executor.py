@@ -304,8 +304,9 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
     results.write_plan(out, map(results.plan_entry, specs), campaign.source)
     with RunPool(scheduler, workers, dashboard=dashboard, report_runs=archive_.drawn_runs(specs),
                  archive=archive) as pool:
-        now = [s for s in specs if only_h is None or s.specimen.fine_fraction in only_h]
-        later = [s for s in specs if only_h is not None and s.specimen.fine_fraction not in only_h]
+        now, later = [], []
+        for s in specs:
+            (now if only_h is None or s.specimen.fine_fraction in only_h else later).append(s)
         if archive is not None and later:   # pool.run syncs the runs it runs; the tables need these
             archive_.sync(later, out, pool.archive, pool.report_runs)
         if now:
