@@ -47,7 +47,7 @@ def drawn_runs(specs: list[RunSpec]) -> set[str]:
     from .report import representative_runs
     plan = pd.DataFrame([dict(status="done", test=s.loading.test,
                               fine_fraction=s.specimen.fine_fraction,
-                              sigma3_MPa=s.loading.sigma3_MPa, seed=s.specimen.seed, run_dir=s.run_hash())
+                              sigma3_MPa=s.loading.sigma3_MPa, seed=s.seed, run_dir=s.run_hash())
                          for s in specs])
     return set(representative_runs(plan).values()) if len(plan) else set()
 

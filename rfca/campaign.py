@@ -7,6 +7,8 @@ import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
+import numpy as np
+
 from . import measured, specimen, validate
 from .errors import InputError
 from .materials import Material, ModelOptions
@@ -14,6 +16,7 @@ from .runspec import ENGINES, TESTS, LoadingSpec, RunSpec
 from .specimen import SpecimenSpec
 
 AFTER_STEPS = ("fit", "report")
+SPECIMEN_SHARING = ("shared", "per_run")
 CAMPAIGN_KEYS = {
     "name": "a name for the campaign",
     "engine": f"one of {', '.join(ENGINES)}",
@@ -22,6 +25,10 @@ CAMPAIGN_KEYS = {
     "fine_fractions": "a list of numbers in (0, 1)",
     "sigma3_MPa": "a list of numbers >= 0 (confining stresses of triaxial tests)",
     "seeds": "a list of integers >= 0 (replicate specimens)",
+    "specimens": "one of shared (the default: every test at one H and seed on one packing, so "
+                 "their rows correlate) or per_run (every run on its own packing, as a laboratory "
+                 "tests each specimen once; its seed drawn from the replicate seed, the test and "
+                 "sigma3 by rfca.campaign.own_specimen_seed)",
     "timeout_s": "a number of seconds, per engine stage",
     "retries": "an integer in [0, 5]: extra attempts of a failed run",
     "test_threads": "an integer from 1 to this machine's cores: engine threads per test (YADE's "
@@ -66,6 +73,7 @@ class Campaign:
     fit_bootstrap: int = 0
     # [loading.<test>]: keys of [loading] set for one test only (a setting certified for some tests)
     loading_by_test: dict[str, dict] = field(default_factory=dict)
+    specimens: str = "shared"   # one of SPECIMEN_SHARING
 
     def run_specs(self, engine_version: str = "") -> list[RunSpec]:
         """Every run of the campaign, in a stable order."""
@@ -76,12 +84,16 @@ class Campaign:
     def run_spec(self, test: str, fine_fraction: float, sigma3_MPa: float, seed: int,
                  engine_version: str = "") -> RunSpec:
         """The run of this campaign's specimen, material, options and loading at one condition."""
-        spec = specimen.profile(self.profile).specimen(fine_fraction, seed=seed, **self.specimen)
+        own = self.specimens == "per_run"
+        spec = specimen.profile(self.profile).specimen(
+            fine_fraction, seed=own_specimen_seed(seed, test, sigma3_MPa) if own else seed,
+            **self.specimen)
         loading = LoadingSpec(test=test, sigma3_MPa=sigma3_MPa,
                               **{**self.loading, **self.loading_by_test.get(test, {})})
         return RunSpec(specimen=spec, loading=loading, material=self.material,
                        options=self.options, engine=self.engine, engine_version=engine_version,
-                       timeout_s=self.timeout_s, test_threads=self.test_threads)
+                       timeout_s=self.timeout_s, test_threads=self.test_threads,
+                       replicate=seed if own else None)
 
     def with_values(self, values: dict[str, float]) -> "Campaign":
         """This campaign with [material] and [options] keys (by their TOML names) set to
@@ -91,6 +103,14 @@ class Campaign:
             sections[numeric_parameter(name)][name] = value
         return replace(self, material=Material(**sections["material"]),
                        options=ModelOptions(**sections["options"]))
+
+
+def own_specimen_seed(seed: int, test: str, sigma3_MPa: float) -> int:
+    """The packing seed of one run of replicate ``seed`` when every run has its own specimen:
+    NumPy's SeedSequence of (seed, the test's index in TESTS, sigma3 in Pa), 31 bits. Stable
+    across campaigns, so the same condition and replicate reuse one cached packing."""
+    entropy = [seed, TESTS.index(test), round(sigma3_MPa * 1e6)]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0] >> 1)
 
 
 def numeric_parameter(name: str) -> str:
@@ -197,6 +217,8 @@ def parse(data: dict, where: str = "campaign", source: str = "", base: Path = Pa
                               os.cpu_count() or 1, integer=True, where=where)
     fit_bootstrap = validate.number(key("fit_bootstrap"), c.get("fit_bootstrap", 0), 0, 100_000,
                                     integer=True, where=where)
+    sharing = validate.choice(key("specimens"), c.get("specimens", "shared"), SPECIMEN_SHARING,
+                              where)
     after = tuple(validate.choice(key("after") + "[]", a, AFTER_STEPS, where)
                   for a in _unique_list(key("after"), c.get("after", list(AFTER_STEPS)), where))
     conversion = measured.Conversion()
@@ -233,7 +255,7 @@ def parse(data: dict, where: str = "campaign", source: str = "", base: Path = Pa
                         options=ModelOptions(**sections["options"]), loading=sections["loading"],
                         source=source, lab_data=lab, lab_conversion=conversion,
                         test_threads=threads, fit_bootstrap=fit_bootstrap,
-                        loading_by_test=loading_by_test)
+                        loading_by_test=loading_by_test, specimens=sharing)
     try:   # the expansion checks what only the combination can (e.g. layers against coarse size)
         campaign.run_specs()
     except InputError as exc:

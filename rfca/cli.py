@@ -367,7 +367,7 @@ def _status(args: argparse.Namespace) -> int:
         if args.verbose or state in ("failed", "running"):
             ld = spec.loading
             print(f"{state:8s} {spec.run_hash()}  {ld.test:9s} H={spec.specimen.fine_fraction:<5g} "
-                  f"sigma3={ld.sigma3_MPa:<4g} MPa seed={spec.specimen.seed}"
+                  f"sigma3={ld.sigma3_MPa:<4g} MPa seed={spec.seed}"
                   + (f"  reason: {reason}" if reason else ""))
     print(", ".join(f"{counts.get(k, 0)} {k}" for k in ("done", "failed", "running", "pending")))
     return 0

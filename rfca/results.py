@@ -78,7 +78,7 @@ def results_table(campaign_dir: Path, specs: list[RunSpec]) -> pd.DataFrame:
         h = spec.run_hash()
         state, reason = run_state(campaign_dir, h)
         row = {"test": spec.loading.test, "fine_fraction": spec.specimen.fine_fraction,
-               "sigma3_MPa": spec.loading.sigma3_MPa, "seed": spec.specimen.seed,
+               "sigma3_MPa": spec.loading.sigma3_MPa, "seed": spec.seed,
                "status": state, "reason": reason, "run_dir": f"runs/{h}", "run_hash": h,
                "engine": spec.engine, "engine_version": spec.engine_version}
         if state == "done":

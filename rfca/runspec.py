@@ -72,11 +72,21 @@ class RunSpec:
     # more than one sums contact forces in a varying order, so a rerun gives other numbers
     # (recorded in result.json); like the timeout, not part of the run's identity
     test_threads: int = 1
+    # the campaign's replicate seed when the specimen's own seed is drawn from it (a campaign's
+    # `specimens = "per_run"`: every run on its own packing); None: the specimen's seed is it
+    replicate: int | None = None
 
     def __post_init__(self) -> None:
         validate.choice("engine", self.engine, ENGINES)
         validate.number("timeout_s", self.timeout_s, *validate.TIMEOUT_S, unit="s")
         validate.number("test_threads", self.test_threads, 1, os.cpu_count() or 1, integer=True)
+        if self.replicate is not None:
+            validate.number("seed", self.replicate, 0, 2**31 - 1, integer=True)
+
+    @property
+    def seed(self) -> int:
+        """The replicate this run belongs to: what tables, fits and diagnoses group seeds by."""
+        return self.specimen.seed if self.replicate is None else self.replicate
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -89,6 +99,8 @@ class RunSpec:
         d = self.to_dict()
         d.pop("timeout_s")
         d.pop("test_threads")
+        if d["replicate"] is None:   # a shared packing's runs keep the identities they had
+            d.pop("replicate")
         d["deck_digest"] = deck_digest(self.engine)
         if self.specimen.packer != self.engine:   # the packing stage's decks are part of it too
             d["packer_digest"] = deck_digest(self.specimen.packer)
@@ -115,7 +127,8 @@ class RunSpec:
         return cls(specimen=SpecimenSpec(**sp), loading=LoadingSpec(**ld),
                    material=Material(**d["material"]), options=ModelOptions(**d["options"]),
                    engine=d["engine"], engine_version=d.get("engine_version", ""),
-                   timeout_s=d.get("timeout_s", 3600.0), test_threads=d.get("test_threads", 1))
+                   timeout_s=d.get("timeout_s", 3600.0), test_threads=d.get("test_threads", 1),
+                   replicate=d.get("replicate"))
 
 
 # The code besides the templates that decides what an engine computes and what is read back:

@@ -45,7 +45,7 @@ def run_test(run: RunSpec, engine: Engine, profile: EngineProfile, workdir: Path
     for label, df in contacts.items():
         df.to_csv(workdir / f"contacts_{label}.csv", index=False)
     vtk.write_snapshots(workdir / "vtk", raw, cracks)
-    result = outputs.result_record(raw, curve, contacts, cracks, run.loading.test, run.specimen.seed)
+    result = outputs.result_record(raw, curve, contacts, cracks, run.loading.test, run.seed)
     result["sigma3_MPa"] = run.loading.sigma3_MPa
     result["fine_fraction"] = run.specimen.fine_fraction
     result["rfca_version"] = __version__

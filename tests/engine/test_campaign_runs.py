@@ -182,6 +182,30 @@ def test_external_dask_scheduler_and_workers(tmp_path):
                 p.wait(timeout=30)
 
 
+def test_per_run_specimens_run_each_test_on_a_packing_of_its_own(tmp_path):
+    from rfca.campaign import own_specimen_seed
+    campaign = tmp_path / "own.toml"
+    campaign.write_text(SMOKE.read_text().replace("fine_fractions = [0.3, 0.6]",
+                                                  "fine_fractions = [0.3]")
+                        .replace('tests = ["triaxial", "uct"]', 'tests = ["uct", "tension"]')
+                        .replace("seeds = [1]", 'seeds = [1]\nspecimens = "per_run"')
+                        .replace('"data/', f'"{SMOKE.parent}/data/'))
+    out = tmp_path / "campaign"
+    proc = rfca("campaign", str(campaign), "--out", str(out), "--progress", "quiet")
+    log, _ = proc.communicate(timeout=900)
+    assert proc.returncode == 0, log
+    table = pd.read_csv(out / "results.csv")
+    assert (table["status"] == "done").all() and sorted(table["test"]) == ["tension", "uct"]
+    assert (table["seed"] == 1).all()   # the replicate, not the packing's own seed
+    specs = {json.loads(p.read_text())["loading"]["test"]: json.loads(p.read_text())
+             for p in (out / "runs").glob("*/spec.json")}
+    assert {t: s["specimen"]["seed"] for t, s in specs.items()} == {
+        t: own_specimen_seed(1, t, 0.0) for t in ("uct", "tension")}
+    assert {s["replicate"] for s in specs.values()} == {1}
+    packings = [p.read_text() for p in (out / "specimens").glob("*/packing.csv")]
+    assert len(packings) == 2 and packings[0] != packings[1]
+
+
 def test_report_opens_in_headless_chromium(uninterrupted):
     page = uninterrupted / "report" / "index.html"
     html = page.read_text()

@@ -72,6 +72,8 @@ def test_expansion_is_one_run_per_point():
     (("seeds = [1]", 'seeds = ["1"]'), "campaign.seeds[]", "an integer"),
     (("seeds = [1]", "seeds = 1"), "campaign.seeds", "a non-empty list"),
     (('tests = ["triaxial", "uct"]', 'tests = ["shear"]'), "campaign.tests[]", "one of uct"),
+    (("seeds = [1]", 'seeds = [1]\nspecimens = "each"'), "campaign.specimens",
+     "one of shared, per_run"),
 ])
 def test_bad_campaign_values_name_file_key_and_allowed(tmp_path, edit, key, allowed):
     path = write(tmp_path, GOOD.replace(*edit))
@@ -98,6 +100,31 @@ def test_bad_sections_are_refused(tmp_path, extra, key, allowed):
     with pytest.raises(InputError) as err:
         campaign.load(path)
     assert key in str(err.value) and allowed in str(err.value), str(err.value)
+
+
+def test_per_run_specimens_give_every_run_its_own_packing_and_keep_the_replicate_seed():
+    import tomllib
+    from rfca import results
+    from rfca.runspec import RunSpec
+    text = GOOD.replace("seeds = [1]", "seeds = [1, 2]")
+    shared = campaign.parse(tomllib.loads(text)).run_specs()
+    explicit = campaign.parse(tomllib.loads(text + 'specimens = "shared"\n')).run_specs()
+    own = campaign.parse(tomllib.loads(text + 'specimens = "per_run"\n')).run_specs()
+    # shared: the 4 runs at one H and seed on one packing, identities as without the key
+    assert len({(s.specimen.fine_fraction, s.specimen.seed) for s in shared}) == 2 * 2
+    assert [s.run_hash() for s in explicit] == [s.run_hash() for s in shared]
+    # per run: 16 runs on 16 packings, each labelled by its replicate seed
+    assert len({s.specimen for s in own}) == len(own) == len(shared)
+    assert [s.seed for s in own] == [s.seed for s in shared] == [s.specimen.seed for s in shared]
+    assert not {s.specimen.seed for s in own} & {1, 2}
+    table = results.results_table(Path("/nonexistent"), own)
+    assert sorted(table["seed"].unique()) == [1, 2]
+    assert all(RunSpec.from_dict(s.to_dict()) == s and RunSpec.from_dict(s.to_dict()).run_hash()
+               == s.run_hash() for s in own)
+    # a condition's packing is its own in any campaign holding it: one cache entry
+    alone = campaign.parse(tomllib.loads(GOOD.replace('["triaxial", "uct"]', '["uct"]')
+                                         + 'specimens = "per_run"\n')).run_specs()
+    assert {s.specimen for s in alone} <= {s.specimen for s in own}
 
 
 def test_a_loading_table_for_one_test_sets_its_keys_for_that_test_only():
