@@ -25,6 +25,7 @@ Two parts, in one invocation:
                                               [--synthetic-trials 100] [--sizes 0.05,0.1,...]
                                               [--predict-seeds 16,32] [--powered-repeats 1]
                                               [--archive ARCHIVE] [--causes]
+                                              [--specimens per_run]
 
 A rerun with the same DIR continues where it stopped: it keeps a power curve made with the same
 arguments, and adds cases given after the done ones. With --archive every finished run (truth,
@@ -34,7 +35,9 @@ Writes DIR/diagnosis_power.json and prints a summary (README "Diagnosis" quotes 
 ``--table DIR/diagnosis_power.json`` prints its power table as docs/validation/diagnosis.md gives it.
 With --causes, on a DIR whose power curve is made, it writes DIR/power_causes.json instead of
 running trials: what holds the power down (power_causes) and the power that independent rows,
-more seeds or a smaller base refit are predicted to give.
+more seeds or a smaller base refit are predicted to give. With --specimens per_run every test
+of the twin (truth and simulation) runs on a packing of its own, so its rows are independent
+as a laboratory's are: what --causes predicts, measured.
 """
 from __future__ import annotations
 
@@ -60,6 +63,16 @@ SIZES = (0.05, 0.1, 0.2, 0.3, 0.4)   # the largest relative change of any measur
 
 def truth_seeds(trial: int, k: int) -> tuple[int, ...]:
     return tuple(range(101 + k * trial, 101 + k * (trial + 1)))
+
+
+def with_specimens(base: campaign.Campaign, sharing: str) -> campaign.Campaign:
+    """``base`` read again from its TOML with ``[campaign] specimens = sharing``: the files a
+    diagnosis writes from it (rfca.campaign.measured_campaign_toml) then say so too."""
+    import tomllib
+    import tomli_w
+    data = tomllib.loads(base.source)
+    data["campaign"]["specimens"] = sharing
+    return campaign.parse(data, where=base.name, source=tomli_w.dumps(data))
 
 
 def measure(root: Path, base: campaign.Campaign, case: str, trial: int, k: int,
@@ -327,6 +340,9 @@ def main() -> None:
                         "(row correlation, the base refit's absorption, the power predicted with "
                         "independent rows and fewer base parameters) into DIR/power_causes.json; "
                         "runs no trial")
+    parser.add_argument("--specimens", choices=campaign.SPECIMEN_SHARING, default=None,
+                        help="the base campaign's [campaign] specimens, set over its file's "
+                        "(per_run: every test on a packing of its own, its rows independent)")
     parser.add_argument("--archive", default=None,
                         help="keep every finished run small here and restore from it (rfca.archive)")
     args = parser.parse_args()
@@ -339,11 +355,18 @@ def main() -> None:
     root = Path(args.out).resolve()
     root.mkdir(parents=True, exist_ok=True)
     base = campaign.load(Path(args.base))
+    if args.specimens:
+        base = with_specimens(base, args.specimens)
     record_path = root / "diagnosis_power.json"
     record = json.loads(record_path.read_text()) if record_path.exists() else {"dem_trials": []}
     if record.get("seeds", args.seeds) != args.seeds:
         parser.error(f"--seeds {args.seeds}: {root} holds trials on {record['seeds']} seeds a side")
+    if record.get("specimens", "shared") != base.specimens:
+        parser.error(f"--specimens {base.specimens}: {root} holds trials on "
+                     f"{record['specimens']} specimens")
     record.update(base=str(args.base), seeds=args.seeds)
+    if base.specimens != "shared":
+        record["specimens"] = base.specimens
     # the power curve first, from the first trial's screen (the runs its diagnosis reuses): it
     # says what the trials can show before they are run
     cases = args.cases.split(",")

@@ -135,7 +135,7 @@ def measured_campaign_toml(base: Campaign, data: "measured.Measured", seeds: tup
     toml = tomllib.loads(base.source)
     # the TOML is the file the campaign was read from: a Campaign changed in code since (say by
     # dataclasses.replace) would be written stale, so its model is checked against its source
-    model = ("specimen", "material", "options", "loading", "loading_by_test")
+    model = ("specimen", "material", "options", "loading", "loading_by_test", "specimens")
     read = None if "campaign" not in toml else parse(
         {**toml, "campaign": {k: v for k, v in toml["campaign"].items() if k != "lab_data"}},
         source=base.source)
