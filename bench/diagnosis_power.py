@@ -361,9 +361,10 @@ def main() -> None:
     record = json.loads(record_path.read_text()) if record_path.exists() else {"dem_trials": []}
     if record.get("seeds", args.seeds) != args.seeds:
         parser.error(f"--seeds {args.seeds}: {root} holds trials on {record['seeds']} seeds a side")
-    if record.get("specimens", "shared") != base.specimens:
-        parser.error(f"--specimens {base.specimens}: {root} holds trials on "
-                     f"{record['specimens']} specimens")
+    # a record without the key was made on shared specimens
+    made_on = record.get("specimens", "shared" if "seeds" in record else base.specimens)
+    if made_on != base.specimens:
+        parser.error(f"--specimens {base.specimens}: {root} holds trials on {made_on} specimens")
     record.update(base=str(args.base), seeds=args.seeds)
     if base.specimens != "shared":
         record["specimens"] = base.specimens
