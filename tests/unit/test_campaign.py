@@ -241,6 +241,7 @@ def test_a_measured_campaign_is_written_from_its_toml_and_a_campaign_changed_in_
     assert again.material.bond_modulus_MPa == 700.0 and again.options.fine_stiffness_factor == 1.2
     assert again.tests == ("uct",) and again.fine_fractions == (0.3,) and again.seeds == (1, 2)
     changed = replace(base, options=replace(base.options, fine_stiffness_factor=1.5))
-    for stale in (changed, replace(base, source="")):   # changed, or built in code: no TOML
+    resampled = replace(base, specimens="per_run")   # other packings: other numbers
+    for stale in (changed, resampled, replace(base, source="")):   # or built in code: no TOML
         with pytest.raises(ValueError, match="differs from the TOML it was read from"):
             campaign.measured_campaign_toml(stale, lab, (1,), {}, "cal", "measured.csv", "")

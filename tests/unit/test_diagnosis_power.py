@@ -47,3 +47,19 @@ def test_the_confined_twin_power_and_causes_tables_in_the_docs_are_what_the_benc
                     if p["refit_without"] == left_out}
         for name in causes["power_as_run"]:
             assert by_seeds[8][name] <= by_seeds[16][name] <= by_seeds[32][name], (left_out, name)
+
+
+def test_a_per_run_twin_is_read_from_its_toml_with_the_key_so_its_written_files_keep_it(tmp_path):
+    from rfca import campaign, measured
+    base = campaign.load(ROOT / "campaigns/diagnose_quick_confined.toml")
+    own = power.with_specimens(base, "per_run")
+    assert (own.material, own.options, own.loading_by_test) == (
+        base.material, base.options, base.loading_by_test)
+    specs = own.run_specs()
+    assert len({s.specimen for s in specs}) == len(specs) == len(base.run_specs())
+    data = tmp_path / "measured.csv"
+    data.write_text("fine_fraction,sigma3_MPa,test,quantity,value\n0.3,0,uct,peak_MPa,1.2\n")
+    text = campaign.measured_campaign_toml(own, measured.read(data), (1, 2), {}, "with-effect",
+                                           "measured.csv", "")
+    (tmp_path / "with_effect.toml").write_text(text)
+    assert campaign.load(tmp_path / "with_effect.toml").specimens == "per_run"
