@@ -25,7 +25,7 @@ Two parts, in one invocation:
                                               [--synthetic-trials 100] [--sizes 0.05,0.1,...]
                                               [--predict-seeds 16,32] [--powered-repeats 1]
                                               [--archive ARCHIVE] [--causes]
-                                              [--specimens per_run]
+                                              [--specimens per_run] [--rows]
 
 A rerun with the same DIR continues where it stopped: it keeps a power curve made with the same
 arguments, and adds cases given after the done ones. With --archive every finished run (truth,
@@ -37,7 +37,9 @@ With --causes, on a DIR whose power curve is made, it writes DIR/power_causes.js
 running trials: what holds the power down (power_causes) and the power that independent rows,
 more seeds or a smaller base refit are predicted to give. With --specimens per_run every test
 of the twin (truth and simulation) runs on a packing of its own, so its rows are independent
-as a laboratory's are: what --causes predicts, measured.
+as a laboratory's are: what --causes predicts, measured. With --rows it writes
+DIR/specimen_rows.json from the base runs alone: the correlation of one specimen's rows and the
+design effect, without the screen.
 """
 from __future__ import annotations
 
@@ -134,16 +136,34 @@ def noise_at(seed_var: np.ndarray, k: int) -> np.ndarray:
     return 2 * seed_var / k + NOISE**2
 
 
-def first_screen(root: Path, base: campaign.Campaign, k: int, archive: Path | None = None):
-    """The first trial's problem, base observation and surrogate. The base and screening runs
-    are made here if missing, kept as a diagnosis keeps them: its trial 0 reuses them."""
+def first_screen(root: Path, base: campaign.Campaign, k: int, archive: Path | None = None,
+                 screen: bool = True):
+    """The first trial's problem, base observation and surrogate (None without ``screen``).
+    The base and screening runs are made here if missing, kept as a diagnosis keeps them: its
+    trial 0 reuses them."""
     problem = diagnose.problem_from(root / "measured-0.csv", base, None, None, k)
     with RunPool(layout="analysis", report_runs=problem.report_runs(), archive=archive) as pool:
         def obs(point, rows=None, tests=None, seeds=None):
             return diagnose.observe(problem, point, root / "trial-0", pool, root / "specimens",
                                     rows, tests, seeds)
         b = obs(problem.base_point())
-        return problem, b, diagnose.screen(problem, b, obs)
+        return problem, b, diagnose.screen(problem, b, obs) if screen else None
+
+
+def specimen_rows(problem: diagnose.Problem, b: diagnose.Observation) -> dict:
+    """The correlation over the seeds of each pair of rows measured at one H (pooled over H),
+    and the design effect it gives: what sharing one packing between a seed's tests does."""
+    corr = diagnose.row_correlation(problem, b.log_values)
+    t = problem.table
+    kinds = [f"{r.test} {r.sigma3_MPa:g} MPa {r.quantity}" for r in t.itertuples()]
+    at_h = t["fine_fraction"].to_numpy()
+    pairs = {}
+    for i in range(len(kinds)):
+        for j in range(i + 1, len(kinds)):
+            if at_h[i] == at_h[j]:
+                pairs.setdefault(f"{kinds[i]} ~ {kinds[j]}", []).append(corr[i, j])
+    return {"design_effect": diagnose.design_effect(problem, corr),
+            "row_correlation": {pair: float(np.mean(v)) for pair, v in pairs.items()}}
 
 
 def without_parameter(problem: diagnose.Problem, s: diagnose.Surrogate, name: str):
@@ -166,15 +186,6 @@ def power_causes(root: Path, base: campaign.Campaign, k: int, predict: tuple[int
     parameters and with each left out. Predictions on the surrogate, not runs."""
     problem, b, s = first_screen(root, base, k, archive)
     seed_var = diagnose.pooled_seed_variance(problem, b.log_values)
-    t = problem.table
-    kinds = [f"{r.test} {r.sigma3_MPa:g} MPa {r.quantity}" for r in t.itertuples()]
-    at_h = t["fine_fraction"].to_numpy()
-    pairs = {}
-    n = len(kinds) if s.correlation is not None else 0
-    for i in range(n):
-        for j in range(i + 1, n):
-            if at_h[i] == at_h[j]:
-                pairs.setdefault(f"{kinds[i]} ~ {kinds[j]}", []).append(s.correlation[i, j])
     size = diagnose.SIZE_OF_INTEREST
 
     def power(prob, sur) -> dict[str, float]:
@@ -186,8 +197,7 @@ def power_causes(root: Path, base: campaign.Campaign, k: int, predict: tuple[int
                   "power": power(prob, replace(sur, correlation=None, design_effect=1.0,
                                                noise=noise_at(seed_var, kk)))}
                  for left_out, (prob, sur) in variants.items() for kk in (k, *predict)]
-    return {"design_effect": s.design_effect,
-            "row_correlation": {pair: float(np.mean(v)) for pair, v in pairs.items()},
+    return {**specimen_rows(problem, b),
             "absorbed_by_base": diagnose.absorbed_by_base(problem, s),
             "power_as_run": power(problem, s), "power_predicted": predicted}
 
@@ -280,14 +290,18 @@ def table(record: dict) -> str:
     return "\n".join(lines)
 
 
+def rows_line(c: dict) -> str:
+    """The design effect and the strongest row correlations of a specimen_rows record."""
+    strongest = sorted(c["row_correlation"].items(), key=lambda x: -abs(x[1]))[:6]
+    return (f"Design effect {c['design_effect']:.2f}; strongest row correlations of one "
+            "specimen (pooled over H): " + ", ".join(f"{p} {r:.2f}" for p, r in strongest) + ".")
+
+
 def causes_table(c: dict) -> str:
     """The power causes (power_causes), in markdown: the design effect and the
     strongest row correlations, then per effect (columns) the share of its signature the base
     refit absorbs and the power at 20% as run and as predicted (rows)."""
-    strongest = sorted(c["row_correlation"].items(), key=lambda x: -abs(x[1]))[:6]
-    lines = [f"Design effect {c['design_effect']:.2f}; strongest row correlations of one "
-             "specimen (pooled over H): " + ", ".join(f"{p} {r:.2f}" for p, r in strongest) + ".",
-             ""]
+    lines = [rows_line(c), ""]
     names = list(c["power_as_run"])
     # every seed count with the whole refit; a smaller refit at the most seeds only
     most = max(p["seeds"] for p in c["power_predicted"])
@@ -340,6 +354,10 @@ def main() -> None:
                         "(row correlation, the base refit's absorption, the power predicted with "
                         "independent rows and fewer base parameters) into DIR/power_causes.json; "
                         "runs no trial")
+    parser.add_argument("--rows", action="store_true",
+                        help="the row correlation of one specimen's tests and the design effect, "
+                        "from the base runs alone (no screen), into DIR/specimen_rows.json; "
+                        "runs no trial")
     parser.add_argument("--specimens", choices=campaign.SPECIMEN_SHARING, default=None,
                         help="the base campaign's [campaign] specimens, set over its file's "
                         "(per_run: every test on a packing of its own, its rows independent)")
@@ -375,6 +393,14 @@ def main() -> None:
     predict = tuple(int(x) for x in args.predict_seeds.split(",") if x)
     asked = {"first_case": cases[0], "synthetic_trials": args.synthetic_trials,
              "sizes": list(sizes), "predict_seeds": list(predict)}
+    if args.rows:
+        if not (root / "measured-0.csv").exists():   # the first trial's conditions
+            measure(root, base, cases[0], 0, args.seeds, archive)
+        problem, b, _ = first_screen(root, base, args.seeds, archive, screen=False)
+        rows = specimen_rows(problem, b)
+        (root / "specimen_rows.json").write_text(json.dumps(rows, indent=1))
+        print(rows_line(rows))
+        return
     if args.causes:
         if "power_curve" not in record:
             parser.error(f"--causes: {record_path} holds no power curve yet; make it first")

@@ -63,3 +63,15 @@ def test_a_per_run_twin_is_read_from_its_toml_with_the_key_so_its_written_files_
                                            "measured.csv", "")
     (tmp_path / "with_effect.toml").write_text(text)
     assert campaign.load(tmp_path / "with_effect.toml").specimens == "per_run"
+
+
+def test_a_packing_per_run_decorrelates_the_tests_of_one_seed_and_the_docs_quote_its_record():
+    shared = json.loads((ROOT / "docs/diagnosis-quick-confined/power_causes.json").read_text())
+    own = json.loads((ROOT / "docs/diagnosis-quick-confined-per-run/specimen_rows.json").read_text())
+    # the pairs of two tests that one shared packing made correlate 0.6-0.9
+    for pair in ("tension 0 MPa E_gauge_MPa ~ triaxial 0.4 MPa E_gauge_MPa",
+                 "triaxial 0.4 MPa E_gauge_MPa ~ uct 0 MPa E_gauge_MPa",
+                 "triaxial 0.4 MPa peak_MPa ~ uct 0 MPa peak_MPa"):
+        assert shared["row_correlation"][pair] > 0.6 and abs(own["row_correlation"][pair]) < 0.3
+    assert own["design_effect"] < shared["design_effect"]
+    assert power.rows_line(own) in (ROOT / "docs/validation/diagnosis.md").read_text()
