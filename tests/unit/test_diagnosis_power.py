@@ -7,6 +7,8 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 RECORD = json.loads((ROOT / "docs/diagnosis-quick-twin/diagnosis_power.json").read_text())
 _spec = importlib.util.spec_from_file_location("diagnosis_power", ROOT / "bench/diagnosis_power.py")
@@ -32,10 +34,11 @@ def test_the_trials_added_are_the_effects_with_90_percent_power_at_20_percent_th
     assert power.powered_cases(strong, 1) == [f"binder_dilution={value:.4g}", "none"]
 
 
-def test_the_confined_twin_power_and_causes_tables_in_the_docs_are_what_the_bench_prints():
+@pytest.mark.parametrize("twin", ["diagnosis-quick-confined", "diagnosis-quick-confined-per-run"])
+def test_the_confined_twin_power_and_causes_tables_in_the_docs_are_what_the_bench_prints(twin):
     docs = (ROOT / "docs/validation/diagnosis.md").read_text()
-    record = json.loads((ROOT / "docs/diagnosis-quick-confined/diagnosis_power.json").read_text())
-    causes = json.loads((ROOT / "docs/diagnosis-quick-confined/power_causes.json").read_text())
+    record = json.loads((ROOT / "docs" / twin / "diagnosis_power.json").read_text())
+    causes = json.loads((ROOT / "docs" / twin / "power_causes.json").read_text())
     for table in (power.table(record), power.causes_table(causes)):
         rows = [line for line in table.splitlines() if line.startswith("| ")]
         assert len(rows) >= 8
