@@ -7,19 +7,14 @@ import numpy as np
 import pandas as pd
 
 from .analysis import curves
+from .analysis.contacts import (CONTACT_TYPES, contact_type, coordination_number, floaters,
+                                mean_contact_stress_MPa)
 from .engines.base import EngineOutputs
 from .errors import ParseError
 from .specimen import COARSE, FINE
 
 MPA, MM = 1e6, 1e-3
-CONTACT_TYPES = ("I", "II", "III")   # coarse-coarse, fine-coarse, fine-fine (paper section 4.4.1)
 BREAK_MODES = ("tensile", "shear")
-
-
-def contact_type(class1: np.ndarray, class2: np.ndarray) -> np.ndarray:
-    """Type I coarse-coarse, II fine-coarse, III fine-fine."""
-    n_fine = (np.asarray(class1) == FINE).astype(int) + (np.asarray(class2) == FINE).astype(int)
-    return np.array(CONTACT_TYPES)[n_fine]
 
 
 def _classes(particles: pd.DataFrame) -> pd.Series:
@@ -108,8 +103,6 @@ def result_record(out: EngineOutputs, curve: pd.DataFrame, contacts: dict[str, p
     n = len(particles)
     area = math.pi * float(np.sum(particles["r_m"] ** 2))
     width, height = out.summary["width_m"], out.summary["height_m"]
-    # analysis.contacts builds on this module's contact types: imported here, not at the top
-    from .analysis.contacts import coordination_number, floaters, mean_contact_stress_MPa
     bonded = contacts["bonded"]
     at_half = contacts.get("s0.5MPa")   # the paper counts its contacts at 0.5 MPa (section 4.4.2)
     return {

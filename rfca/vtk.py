@@ -32,7 +32,8 @@ import pandas as pd
 
 from .engines.base import EngineOutputs
 from .errors import ParseError
-from .outputs import BREAK_MODES, CONTACT_TYPES, contact_type
+from .analysis.contacts import CONTACT_TYPES, contact_type
+from .outputs import BREAK_MODES
 
 MM = 1e-3
 DATASETS = ("discs", "contacts", "cracks")

@@ -1,9 +1,18 @@
 """Contact-type statistics (section 4.4): counts, force shares, coordination number, evolution."""
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 
-from ..outputs import CONTACT_TYPES
+from ..specimen import FINE
+
+CONTACT_TYPES = ("I", "II", "III")   # coarse-coarse, fine-coarse, fine-fine (paper section 4.4.1)
+
+
+def contact_type(class1: np.ndarray, class2: np.ndarray) -> np.ndarray:
+    """Type I coarse-coarse, II fine-coarse, III fine-fine."""
+    n_fine = (np.asarray(class1) == FINE).astype(int) + (np.asarray(class2) == FINE).astype(int)
+    return np.array(CONTACT_TYPES)[n_fine]
 
 
 def active(contacts: pd.DataFrame) -> pd.DataFrame:

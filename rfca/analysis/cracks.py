@@ -14,7 +14,8 @@ import math
 import numpy as np
 import pandas as pd
 
-from ..outputs import BREAK_MODES, CONTACT_TYPES
+from ..outputs import BREAK_MODES
+from .contacts import CONTACT_TYPES
 
 DIFFUSE_RATIO = 2.0
 SPLIT_TOLERANCE_DEG = 15.0

@@ -3,11 +3,12 @@ import pandas as pd
 import pytest
 
 from rfca import outputs
+from rfca.analysis import contacts
 from rfca.errors import ParseError
 
 
 def test_contact_types_by_class():
-    types = outputs.contact_type(np.array([1, 0, 0]), np.array([1, 1, 0]))
+    types = contacts.contact_type(np.array([1, 0, 0]), np.array([1, 1, 0]))
     assert list(types) == ["I", "II", "III"]
 
 
