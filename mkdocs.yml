@@ -5,7 +5,7 @@ site_dir: site
 strict: true
 exclude_docs: |
   hooks/
-  diagnosis-quick-confined/archive/
+  *.tar.xz
 hooks:
   - docs/hooks/reference.py
 validation:
@@ -97,4 +97,5 @@ nav:
       - The study campaign: study/README.md
       - The paper-size UCT row: paper-uct/README.md
   - Troubleshooting: troubleshooting.md
+  - Contributing: contributing.md
   - Changelog: changelog.md

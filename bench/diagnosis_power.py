@@ -24,7 +24,7 @@ Two parts, in one invocation:
                                               [--cases fine_bond_strength=0.6,none,...]
                                               [--synthetic-trials 100] [--sizes 0.05,0.1,...]
                                               [--predict-seeds 16,32] [--powered-repeats 1]
-                                              [--archive ARCHIVE] [--causes]
+                                              [--archive FILE.tar.xz] [--causes]
                                               [--specimens per_run] [--rows]
 
 A rerun with the same DIR continues where it stopped: it keeps a power curve made with the same
@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rfca import campaign, diagnose, effects
+from rfca import archive as rfca_archive, campaign, diagnose, effects
 from rfca.executor import RunPool
 
 BASE = Path(__file__).resolve().parents[1] / "campaigns" / "diagnose_tiny.toml"
@@ -362,14 +362,15 @@ def main() -> None:
                         help="the base campaign's [campaign] specimens, set over its file's "
                         "(per_run: every test on a packing of its own, its rows independent)")
     parser.add_argument("--archive", default=None,
-                        help="keep every finished run small here and restore from it (rfca.archive)")
+                        help="a .tar.xz file: keep every finished run small in it and restore from it "
+                        "(rfca.archive)")
     args = parser.parse_args()
     if args.table:
         print(table(json.loads(Path(args.table).read_text())))
         return
     if not args.out:
         parser.error("--out DIR is needed (or --table RECORD)")
-    archive = Path(args.archive).resolve() if args.archive else None
+    archive = rfca_archive.check_path("--archive", args.archive) if args.archive else None
     root = Path(args.out).resolve()
     root.mkdir(parents=True, exist_ok=True)
     base = campaign.load(Path(args.base))

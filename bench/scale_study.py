@@ -36,7 +36,7 @@ import pandas as pd
 from scipy import stats
 from scipy.spatial import cKDTree
 
-from rfca import runner, specimen
+from rfca import archive, runner, specimen
 from rfca.analysis import contacts
 from rfca.materials import ModelOptions
 from rfca.runspec import LoadingSpec, RunSpec
@@ -91,10 +91,17 @@ def measure(run_dir: Path) -> dict:
             "n_particles": result["n_particles"], "height_mm": summary["height_m"] * 1e3}
 
 
-def reference_point(run_dir: Path) -> tuple[float, dict]:
-    """(H, quantities) of a paper-size reference run."""
-    result = json.loads((run_dir / "result.json").read_text())
-    return float(result["fine_fraction"]), measure(run_dir)
+def reference_points(path: Path, scratch: Path) -> list[tuple[float, dict]]:
+    """(H, quantities) of each paper-size reference run: a run directory, or every run of a set
+    of archived runs (a .tar.xz file, rfca.archive), restored into ``scratch``."""
+    runs = [path]
+    if path.name.endswith(archive.SUFFIX):
+        runs = []
+        for run_hash, members in archive.read(path).items():
+            archive.restore_members(members, scratch / run_hash)
+            runs.append(scratch / run_hash)
+    return [(float(json.loads((r / "result.json").read_text())["fine_fraction"]), measure(r))
+            for r in runs]
 
 
 def summarise(rows: dict, references: dict[float, dict]) -> dict:
@@ -199,7 +206,8 @@ def main() -> None:
     parser.add_argument("--compare-with", default=None,
                         help="another study's JSON record: Welch p of each group against its own")
     parser.add_argument("--reference", nargs="*", default=[],
-                        help="paper-size runs (run directories or archives) to compare with")
+                        help="paper-size runs to compare with: run directories, or sets of "
+                        "archived runs (.tar.xz)")
     parser.add_argument("--workdir", default=None, help="keep the runs here (a rerun reuses them)")
     parser.add_argument("--specimen-cache", default=None,
                         help="packings shared with other studies (default: WORKDIR/specimens)")
@@ -208,7 +216,9 @@ def main() -> None:
     parser.add_argument("--out", default=None, help="JSON record (default: print only)")
     parser.add_argument("--figure", default=None, help="PNG of the study")
     args = parser.parse_args()
-    references = dict(reference_point(Path(p)) for p in args.reference)
+    with tempfile.TemporaryDirectory() as scratch:
+        references = dict(point for p in args.reference
+                          for point in reference_points(Path(p), Path(scratch)))
     options = ModelOptions(bond_model=args.bond_model, contact_release=args.release,
                            genesis_porosity=args.genesis_porosity)
     loading = LoadingSpec(test="uct", vtk_every=0, density_scaling=2.0, fast_rate_factor=2.0)

@@ -179,9 +179,10 @@ DASHBOARD_HELP = ("serve Dask's dashboard on 127.0.0.1 (default: no HTTP server;
 KEEP_RUNS_HELP = ("what each finished run keeps: 'analysis' (default), what this command reads "
                   "(records, curve, cracks; no VTK, raw tables or contact tables), or 'all', "
                   "every file of a campaign's run")
-ARCHIVE_HELP = ("keep each finished run small in ARCHIVE/<run hash>/ (records and deck, small "
-                "enough to commit) and restore archived runs before running, so work longer "
-                "than one machine's life reruns only what is missing")
+ARCHIVE_HELP = ("a file ending with .tar.xz (made if missing): keep each finished run small "
+                "in it (records and deck, one compressed file to commit) and restore archived "
+                "runs before running, so work longer than one machine's life reruns only what "
+                "is missing")
 
 
 def _specimen_spec(args: argparse.Namespace) -> specimen.SpecimenSpec:
@@ -285,6 +286,12 @@ def _fractions(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(f"{text!r}: comma-separated numbers, as 0.3,0.4") from None
 
 
+def _archive(args: argparse.Namespace) -> Path | None:
+    """``--archive``, checked to be a .tar.xz file before any engine starts."""
+    from . import archive
+    return archive.check_path("--archive", args.archive) if args.archive else None
+
+
 def _campaign(args: argparse.Namespace) -> int:
     from . import campaign as campaign_file
     if args.restore_only and not args.archive:
@@ -298,7 +305,7 @@ def _campaign(args: argparse.Namespace) -> int:
                                   workers=_workers(args), progress=args.progress,
                                   specimen_cache=Path(args.specimen_cache) if args.specimen_cache
                                   else None,
-                                  archive=Path(args.archive) if args.archive else None,
+                                  archive=_archive(args),
                                   only_h=() if args.restore_only else args.only_h,
                                   dashboard=args.dashboard)
     counts = table["status"].value_counts().to_dict()
@@ -318,7 +325,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     summary = calibrate.Calibration(problem, Path(args.out), args.specimen_cache).run(
         budget, scheduler=args.scheduler, workers=_workers(args), validate=not args.no_validate,
         dashboard=args.dashboard, layout=args.keep_runs,
-        archive=Path(args.archive) if args.archive else None)
+        archive=_archive(args))
     print(("converged" if summary["converged"] else "NOT converged (best evaluation shown)")
           + f" after {summary['evaluations']} evaluations, {summary['runs']} DEM runs")
     for name, value in summary["parameters"].items():
@@ -348,7 +355,7 @@ def _diagnose(args: argparse.Namespace) -> int:
               else validate.number("--budget-runs", args.budget_runs, 1, 10**6, integer=True))
     summary = diagnose.Diagnosis(problem, Path(args.out), args.specimen_cache).run(
         budget, scheduler=args.scheduler, workers=_workers(args), dashboard=args.dashboard,
-        layout=args.keep_runs, archive=Path(args.archive) if args.archive else None)
+        layout=args.keep_runs, archive=_archive(args))
     print(diagnose.summary_text(summary))
     print(f"wrote {Path(args.out) / diagnose.RESULT_FILE}"
           + (f", {diagnose.TOML_FILE}" if summary["named_effect"] else "") + ", diagnosis.png")

@@ -175,10 +175,10 @@ class RunPool:
     disk.md). ``dask_config``: the embedded cluster's Dask settings (default QUIET_DASK; {} for
     Dask's own). ``layout``: what each finished run keeps (RUN_LAYOUTS); ``report_runs``: the
     run hashes a report will draw, which keep their particles and contact table in any layout.
-    ``archive``: a directory that keeps every finished run small (rfca.archive), each run
-    archived as it ends and restored from there before it would be run again, so that work
+    ``archive``: a .tar.xz file that keeps every finished run small (rfca.archive), each run
+    added as it ends and restored from there before it would be run again, so that work
     longer than a machine's life (a campaign, a calibration, a diagnosis) reruns only what no
-    archive holds."""
+    archive holds; the pool compacts it into one stream when it closes."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None,
                  dask_config: dict | None = None, dashboard: bool = False,
@@ -187,7 +187,8 @@ class RunPool:
         self.scheduler, self.workers = scheduler, workers or os.cpu_count() or 1
         self.dask_config = QUIET_DASK if dask_config is None else dask_config
         self.dashboard, self.layout, self.report_runs = dashboard, layout, set(report_runs)
-        self.archive = None if archive is None else Path(archive).resolve()
+        self.archive = None if archive is None else archive_.check_path("--archive", archive)
+        self._archived = False   # whether this pool added runs to the archive
         self._client = self._cluster = self._config = None
 
     def __enter__(self) -> "RunPool":
@@ -200,6 +201,8 @@ class RunPool:
             self._cluster.close()
         if self._config is not None:
             self._config.__exit__(None, None, None)
+        if self._archived:   # one stream per finished run so far: one for the whole set
+            archive_.compact(self.archive)
 
     def client(self) -> Client:
         if self._client is None:
@@ -237,7 +240,7 @@ class RunPool:
         # an analysis run's copy keeps its curve only if a report draws it (rfca.archive)
         drawn, curves = self.report_runs, self.layout == "all"
         if self.archive is not None:
-            archive_.sync(specs, out, self.archive, drawn, curves)
+            self.sync(specs, out, curves)
         todo = [s for s in specs if results.run_state(out, s.run_hash())[0] != "done"]
         bar = Progress(progress, total=len(specs), done=len(specs) - len(todo),
                        workers=self.workers)
@@ -265,14 +268,22 @@ class RunPool:
                 run_hash = futures[future]
                 if future.status == "finished":
                     if self.archive is not None:
-                        archive_.save(results.run_dir(out, run_hash), self.archive,
-                                      run_hash in drawn, curves or run_hash in drawn)
+                        archive_.add(self.archive, {run_hash: archive_.run_members(
+                            results.run_dir(out, run_hash), run_hash in drawn,
+                            curves or run_hash in drawn)})
+                        self._archived = True
                     bar.update(run_hash, "done")
                 else:
                     exc = future.exception()
                     reason = exc.reason if hasattr(exc, "reason") else str(exc)
                     bar.update(run_hash, "failed", reason)
         bar.close()
+
+    def sync(self, specs: list[RunSpec], out: Path, curves: bool = True) -> None:
+        """Restore the archived runs of ``specs`` that ``out`` lacks; archive its done runs that
+        the archive lacks (rfca.archive.sync)."""
+        added = archive_.sync(specs, out, self.archive, self.report_runs, curves)[1]
+        self._archived |= bool(added)
 
 
 def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
@@ -284,7 +295,7 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
     """Run every missing or failed run of ``campaign`` into ``out``; return the results table.
     Specimens are cached in ``specimen_cache`` (default ``out``/specimens): name one cache for
     several campaigns and each specimen is built once for all of them. ``archive``: the
-    directory its finished runs are kept in small (rfca.archive), restored from first.
+    .tar.xz file its finished runs are kept in small (rfca.archive), restored from first.
     ``only_h``: run only the runs at these H now (empty: none); the tables, fits and report
     cover the whole campaign, the others pending."""
     out = Path(out).resolve()
@@ -308,7 +319,7 @@ def run_campaign(campaign: Campaign, out: Path, scheduler: str | None = None,
         for s in specs:
             (now if only_h is None or s.specimen.fine_fraction in only_h else later).append(s)
         if archive is not None and later:   # pool.run syncs the runs it runs; the tables need these
-            archive_.sync(later, out, pool.archive, pool.report_runs)
+            pool.sync(later, out)
         if now:
             pool.run(now, out, Path(specimen_cache or out / "specimens").resolve(),
                      campaign.retries, progress)

@@ -14,7 +14,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from rfca import results
+from rfca import archive as archive_, results
 from tests.conftest import requires_yade
 
 pytestmark = [pytest.mark.engine, requires_yade]
@@ -75,9 +75,10 @@ def test_killed_campaign_resumes_and_its_archive_restores_it(uninterrupted, tmp_
     n_before = done_runs(out)
     assert 2 <= n_before < len(results.read_plan(out))
 
-    archive = tmp_path / "archive"   # the runs done before the kill are archived at the start,
+    # the runs done before the kill are archived at the start, the others as each finishes
+    archive = tmp_path / "runs.tar.xz"
     resumed = rfca("campaign", str(SMOKE), "--out", str(out), "--progress", "quiet",
-                   "--archive", str(archive))   # the others as each finishes
+                   "--archive", str(archive))
     log, _ = resumed.communicate(timeout=1500)
     assert resumed.returncode == 0, log
     a = pd.read_csv(uninterrupted / "results.csv")
@@ -89,15 +90,14 @@ def test_killed_campaign_resumes_and_its_archive_restores_it(uninterrupted, tmp_
     assert set(curves["run_hash"]) == set(b["run_hash"])
 
     # a fresh machine: the archive alone restores the campaign, no engine runs
-    copies = {p.parent.name: p for p in archive.glob("*/status.json")}
+    copies = archive_.read(archive)
     assert set(copies) == set(b["run_hash"])
-    for h, status in copies.items():
-        assert (status.parent / "result.json").read_bytes() == \
-            (out / "runs" / h / "result.json").read_bytes()
-    drawn = [p.parent.name for p in archive.glob("*/particles.csv.gz")]
+    for h, files in copies.items():
+        assert files["result.json"] == (out / "runs" / h / "result.json").read_bytes()
+    drawn = [h for h, files in copies.items() if "particles.csv" in files]
     assert len(drawn) == b["fine_fraction"].nunique()   # one drawn run per H
-    assert sum(f.stat().st_size for f in archive.rglob("*")) < \
-        sum(f.stat().st_size for f in (out / "runs").rglob("*")) / 5
+    # one file, compacted into one stream when the campaign ended
+    assert archive.stat().st_size < sum(f.stat().st_size for f in (out / "runs").rglob("*")) / 20
     fresh = tmp_path / "fresh"
     restored = rfca("campaign", str(SMOKE), "--out", str(fresh), "--progress", "jsonl",
                     "--archive", str(archive))
@@ -112,11 +112,9 @@ def test_killed_campaign_resumes_and_its_archive_restores_it(uninterrupted, tmp_
     assert (fresh / "report" / "index.html").is_file()
 
     # a campaign taken in steps: only H = 0.3 now, from an archive without H = 0.6
-    partial = tmp_path / "partial-archive"
-    shutil.copytree(archive, partial)
+    partial = tmp_path / "partial.tar.xz"
     later = set(b.loc[b["fine_fraction"] == 0.6, "run_hash"])
-    for h in later:
-        shutil.rmtree(partial / h)
+    archive_.add(partial, {h: files for h, files in copies.items() if h not in later})
     step = tmp_path / "step"
     proc = rfca("campaign", str(SMOKE), "--out", str(step), "--progress", "jsonl",
                 "--archive", str(partial), "--only-H", "0.3")

@@ -102,7 +102,7 @@ def test_a_diagnosis_taken_to_a_fresh_machine_by_its_archive_runs_no_engine_and_
         setting, hidden):
     root, base = setting
     problem = diagnose.problem_from(root / "twin-0.csv", base, TRIED, None, SEEDS)
-    archive = root / "archive"
+    archive = root / "runs.tar.xz"
     # the finished diagnosis, resumed with an archive: nothing is left to run, every run archived
     diagnose.Diagnosis(problem, root / "diagnosis-0", root / "specimens").run(archive=archive)
     fresh = root / "fresh-machine"

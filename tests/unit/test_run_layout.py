@@ -1,7 +1,7 @@
 """The runs of calibration and diagnosis keep what their analysis reads: records, deck, log,
 cracks and the curve (gzipped, the same table); the results tables read them as they read a
-campaign's runs. Archived, they leave out the curve unless a report draws them, and come back
-with their results."""
+campaign's runs. Archived, they leave out the curve and cracks unless a report draws them, and
+come back with their results."""
 from __future__ import annotations
 
 import gzip
@@ -62,20 +62,23 @@ def test_an_analysis_run_is_archived_without_its_curve_unless_drawn_and_restores
     curve = (run / "curve.csv").read_bytes()
     executor.keep_analysis(run, SPEC, drawn=False)
     for kept_curve in (False, True):
-        copy = archive.save(run, tmp_path / f"archive-{kept_curve}", drawn=False, curve=kept_curve)
-        assert (copy / "curve.csv.gz").is_file() == kept_curve
-        assert not list(copy.glob("*.png"))   # no figures drawn for an analysis run
-        record = json.loads((copy / archive.ARCHIVE_FILE).read_text())
+        path = tmp_path / f"archive-{kept_curve}.tar.xz"
+        archive.add(path, {SPEC.run_hash(): archive.run_members(run, drawn=False,
+                                                                curve=kept_curve)})
+        copy = archive.read(path)[SPEC.run_hash()]
+        # no curve and no cracks unless kept; no figures drawn for an analysis run
+        assert ("curve.csv" in copy) == ("cracks.csv" in copy) == kept_curve
+        assert not [n for n in copy if n.endswith(".png")]
+        record = json.loads(copy[archive.ARCHIVE_FILE])
         assert ("curve.csv.gz" in record["left_out"]) != kept_curve
-        assert "cracks.csv" in record["kept"] and "uct.py" in record["kept"]
+        assert "uct.py" in record["kept"] and "engine.log" in record["kept"]
         fresh = tmp_path / f"fresh-{kept_curve}"
-        archive.restore(copy, results.run_dir(fresh, SPEC.run_hash()))
+        assert archive.sync([SPEC], fresh, path, set())[0] == [SPEC.run_hash()]
         table = results.results_table(fresh, [SPEC])
         assert table["status"].tolist() == ["done"] and table["peak_MPa"].tolist() == [1.5]
         restored = results.run_dir(fresh, SPEC.run_hash())
         assert (restored / "result.json").read_bytes() == (run / "result.json").read_bytes()
-        assert (copy / "uct.py.gz").is_file()   # the deck, gzipped, reruns the run
-        assert (restored / "uct.py").read_bytes() == (run / "uct.py").read_bytes()
+        assert (restored / "uct.py").read_bytes() == (run / "uct.py").read_bytes()  # reruns it
         assert len(results.curves_table(fresh, table)) == (500 if kept_curve else 0)
         if kept_curve:
             assert (restored / "curve.csv").read_bytes() == curve
