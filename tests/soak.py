@@ -137,13 +137,11 @@ def _plan_size(out: Path, proc: subprocess.Popen) -> tuple[int, int]:
 
 
 def stage_kills(rng: random.Random) -> list[tuple[str, float]]:
-    """Kills at random moments of every stage in the order a campaign meets them: two compacted
-    layers, the seating, whatever runs a few seconds after a start, two test stages, the fits
-    and report."""
-    return [("layer", rng.uniform(0.0, 0.4)), ("layer", rng.uniform(0.0, 0.4)),
-            ("seating", rng.uniform(0.0, 0.4)), ("any", rng.uniform(1.0, 5.0)),
-            ("test", rng.uniform(0.0, 4.0)), ("test", rng.uniform(0.0, 4.0)),
-            ("after", rng.uniform(0.0, 1.0))]
+    """One kill at a random moment of each stage that can be killed, in the order a campaign
+    meets them: a compacted layer, the seating, the test, the fits and report (bench/soak.py
+    soaks many kills at random moments, round after round)."""
+    return [("layer", rng.uniform(0.0, 0.4)), ("seating", rng.uniform(0.0, 0.4)),
+            ("test", rng.uniform(0.0, 4.0)), ("after", rng.uniform(0.0, 1.0))]
 
 
 def differences(clean: Path, resumed: Path) -> list[str]:

@@ -14,7 +14,7 @@ pytestmark = [pytest.mark.engine, requires_yade]
 
 
 def test_mohr_coulomb_fit_of_real_triaxial_runs(runs, tmp_path):
-    names = ["triaxial_0", "triaxial", "triaxial_0.4"]
+    names = ["triaxial_fast_0", "triaxial_fast_0.2", "triaxial_fast_0.4"]
     table = pd.DataFrame([json.loads((runs[n] / "result.json").read_text()) for n in names])
     assert sorted(table["sigma3_MPa"]) == [0.0, 0.2, 0.4]
     fits = study.fit_results(table)

@@ -1,6 +1,7 @@
 """rfca calibrate on real tiny YADE runs: a twin calibration (the "measurements" made by rfca with
-known parameters on the same specimens) recovers them within tolerance; specimens are built once
-for the whole calibration; the calibrated campaign reuses its runs."""
+known parameters on the same specimens) recovers them within the tolerance their seeds' scatter
+allows; specimens are built once for the whole calibration; the calibrated campaign reuses its
+runs; a killed calibration resumes to the same answer."""
 from __future__ import annotations
 
 import json
@@ -11,7 +12,7 @@ import pytest
 
 from rfca import calibrate, campaign, executor, results
 from rfca import measured as rfca_measured
-from tests.conftest import load_with_fewer_steps, requires_yade
+from tests.conftest import fewer_steps_toml, load_with_fewer_steps, requires_yade
 
 pytestmark = [pytest.mark.engine, requires_yade]
 
@@ -30,7 +31,11 @@ def twin(tmp_path_factory):
     assert (table["status"] == "done").all()
     measured = root / "measured.csv"
     rfca_measured.from_results(table, ("peak_MPa", "E_gauge_MPa")).to_csv(measured, index=False)
-    problem = calibrate.problem_from(measured, base, None, None, SEEDS, 0.05)
+    # no --tolerance: each target's is its measured std over its value, here the twin's seed
+    # scatter (seen: peak 25%, gauge E 6.4% on seeds 1 and 2). A tiny UCT's peak is chaotic in
+    # the parameters: a point 0.3% from the truth peaked 30% off it, so a tolerance below that
+    # scatter would be met only on a lucky path, and the path differs between machines.
+    problem = calibrate.problem_from(measured, base, None, None, SEEDS, None)
     summary = calibrate.Calibration(problem, root / "cal", root / "specimens").run(budget=12)
     return root, summary
 
@@ -41,6 +46,8 @@ def test_a_twin_calibration_recovers_the_outputs_and_the_modulus(twin):
     for target, predicted in zip(summary["targets"], summary["predicted"]):
         assert abs(predicted["mean"] / target["value"] - 1) <= target["tolerance"]
         assert predicted["sd"] > 0                       # two seeds: a spread, not one number
+    assert [t["tolerance"] for t in summary["targets"]] == pytest.approx(
+        [t["std"] / t["value"] for t in summary["targets"]])
     # E is close to proportional to the bond modulus: the twin's is found within 10%
     assert summary["parameters"]["bond_modulus_MPa"] == pytest.approx(600.0, rel=0.1)
     assert json.loads((root / "cal" / "calibration.json").read_text())["converged"]
@@ -82,8 +89,10 @@ def test_a_killed_calibration_resumes_to_the_same_answer_with_the_same_runs(twin
     import sys
     import time
     root, _ = twin
+    base = root / "base.toml"   # the twin's campaign, with the certified fewer steps
+    base.write_text(fewer_steps_toml(BASE))
     args = [sys.executable, "-m", "rfca.cli", "calibrate", "--measured", str(root / "measured.csv"),
-            "--campaign", str(BASE), "--param", "bond_modulus_MPa=200:1500",
+            "--campaign", str(base), "--param", "bond_modulus_MPa=200:1500",
             "--seeds", "1", "--tolerance", "0.01", "--budget", "4", "--workers", "1",
             "--specimen-cache", str(root / "specimens")]
     # one parameter cannot bring two targets within 1%: both run the whole budget

@@ -1,5 +1,8 @@
-"""Soak: a tiny campaign's process group killed (kill -9) at random moments of every stage and
-rerun after each kill ends with the numbers of a campaign never interrupted, column by column."""
+"""A tiny campaign's process group killed (kill -9) once in every stage that can be killed and
+rerun after each kill ends with the numbers of a campaign never interrupted, column by column;
+a diagnosis killed at a random moment and rerun ends with the diagnosis of a clean run. The soaks
+of many rounds are bench/soak.py (campaigns) and bench/soak_long.py (diagnoses, calibrations),
+their records in docs/bench/."""
 from __future__ import annotations
 
 import json
@@ -20,7 +23,7 @@ pytestmark = [pytest.mark.engine, requires_yade]
 SOAK = Path(__file__).resolve().parents[1] / "data" / "soak.toml"
 
 
-@pytest.mark.timeout(1800)   # a clean campaign and eight launches of it on a shared machine
+@pytest.mark.timeout(1800)   # a clean campaign and five launches of it on a shared machine
 def test_a_campaign_killed_in_every_stage_resumes_to_the_numbers_of_a_clean_run(tmp_path):
     clean = tmp_path / "clean"
     executor.run_campaign(load(SOAK), clean, progress="quiet")
@@ -37,21 +40,22 @@ def test_a_campaign_killed_in_every_stage_resumes_to_the_numbers_of_a_clean_run(
 
 
 @pytest.mark.timeout(3600)   # a clean diagnosis (30 tiny runs) and a killed one
-def test_a_diagnosis_killed_at_random_moments_resumes_to_the_diagnosis_of_a_clean_run(tmp_path):
-    # one base parameter: 30 runs (bench/soak_long.py soaks the 36-run diagnosis, ten times)
-    argv = soak.diagnosis_setting(tmp_path, ("bond_tensile_strength_MPa=0.1:1.5",))
+def test_a_diagnosis_killed_at_a_random_moment_resumes_to_the_diagnosis_of_a_clean_run(tmp_path):
+    # one base parameter: 30 runs (bench/soak_long.py soaks the 36-run diagnosis, ten times);
+    # the specimens built once for both, so the kill lands in the diagnosis' own work
+    argv = [*soak.diagnosis_setting(tmp_path, ("bond_tensile_strength_MPa=0.1:1.5",)),
+            "--specimen-cache", str(tmp_path / "specimens")]
     started = time.monotonic()
     clean = subprocess.run([*argv, "--out", str(tmp_path / "clean")], capture_output=True,
                            text=True)
     assert clean.returncode == 0, clean.stderr[-3000:]
     took = time.monotonic() - started
-    rng = random.Random()
-    delays = sorted(rng.uniform(0.1, 0.6) * took for _ in range(2))
+    delays = [random.uniform(0.1, 0.6) * took]
     killed = tmp_path / "killed"
     landed, final = soak.killed_and_rerun([*argv, "--out", str(killed)], killed, delays)
-    print(f"diagnosis soak: {took:.0f} s clean, kills after {delays}, landed {landed}")
+    print(f"diagnosis kill: {took:.0f} s clean, killed after {delays}, landed {landed}")
     assert final.returncode == 0, final.stderr[-3000:]
-    assert landed, "every launch finished before its kill"
+    assert landed, "the launch finished before its kill"
     assert soak.differing_keys(tmp_path / "clean" / "diagnosis.json",
                                killed / "diagnosis.json") == []
     # the runs keep what the diagnosis reads: no VTK series, the curve gzipped

@@ -218,30 +218,38 @@ def test_a_specimen_resumed_from_a_build_on_two_threads_is_marked_not_reproducib
     assert summary["resumed_after_layer"] is not None
     assert summary["engine_threads"] == 2 and summary["reproducible"] is False
     assert "2 engine threads" in summary["not_reproducible_because"]
-    result = runner.run(RUNS["uct"], tmp_path / "uct", specimen_dir=out)
+    result = runner.run(RUNS["uct_fast"], tmp_path / "uct", specimen_dir=out)   # the shortest
     assert result["reproducible"] is False
     assert result["not_reproducible_because"].startswith("specimen run on 2 engine threads")
 
 
-def test_a_test_on_two_engine_threads_is_the_same_run_and_says_it_is_not_reproducible(runs,
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Path:
+    """SPEC's specimen built beforehand by prepare_specimen, outside any run or cache."""
+    out = tmp_path_factory.mktemp("built") / "specimen"
+    prepare_specimen(SPEC, out)
+    return out
+
+
+def test_a_test_on_two_engine_threads_is_the_same_run_and_says_it_is_not_reproducible(runs, built,
                                                                                      tmp_path):
     from dataclasses import replace
-    spec = replace(RUNS["uct"], test_threads=2)
-    assert spec.run_hash() == RUNS["uct"].run_hash()   # threads are not part of the identity
-    built = tmp_path / "specimen"
-    prepare_specimen(SPEC, built)
+    spec = replace(RUNS["uct_fast"], test_threads=2)   # the certified fewer steps, for its cost
+    assert spec.run_hash() == RUNS["uct_fast"].run_hash()   # threads are not part of the identity
     result = runner.run(spec, tmp_path / "uct", specimen_dir=built)
     assert result["test_threads"] == 2 and result["reproducible"] is False
     assert result["not_reproducible_because"].startswith("test run on 2 engine threads")
-    one = json.loads((runs["uct"] / "result.json").read_text())
+    one = json.loads((runs["uct_fast"] / "result.json").read_text())
     # the same physics: the summation order moves the peak by far less than a seed does
     assert result["peak_MPa"] == pytest.approx(one["peak_MPa"], rel=0.05)
     assert result["E_MPa"] == pytest.approx(one["E_MPa"], rel=0.02)
 
 
-def test_a_run_on_a_specimen_built_beforehand_equals_one_that_built_its_own(runs, tmp_path):
-    built = tmp_path / "specimen"
-    prepare_specimen(SPEC, built)
+def test_the_same_seed_gives_the_same_bytes_from_a_specimen_built_beforehand_or_cached(runs, built,
+                                                                                      tmp_path):
+    """A run on a specimen prepare_specimen built beforehand equals the fixture's run on the
+    cached specimen, curve to the byte: the seed fixes the specimen and the run (a run that
+    builds its own specimen, resumed too, equals them: test_an_interrupted_run_resumes_...)."""
     out = tmp_path / "uct"
     runner.run(RUNS["uct"], out, specimen_dir=built)
     assert (out / "curve.csv").read_bytes() == (runs["uct"] / "curve.csv").read_bytes()
@@ -265,12 +273,6 @@ def test_run_directory_is_self_describing(runs):
                                       "contact_type", "normal_force_N", "bonded"]
     spec = json.loads((d / "spec.json").read_text())
     assert RunSpec.from_dict(spec).run_hash() == spec["run_hash"]
-
-
-def test_same_seed_gives_identical_curves(runs):
-    a = (runs["uct"] / "curve.csv").read_bytes()
-    b = (runs["uct_again"] / "curve.csv").read_bytes()
-    assert a == b
 
 
 def test_loading_is_quasi_static(runs):
@@ -376,8 +378,9 @@ def _listening_ports(proc_net: str) -> set[int]:
 
 
 def test_engine_runs_with_no_reachable_listening_socket(tmp_path):
-    cmd = [sys.executable, "-m", "rfca.cli", "run", "--test", "triaxial", "-H", "0.3",
-           "--sigma3", "0.2", "--profile", "tiny", "--seed", "5", "--out", str(tmp_path / "run")]
+    # a tension test: the shortest run that starts the engine, seed 5 so that it builds a specimen
+    cmd = [sys.executable, "-m", "rfca.cli", "run", "--test", "tension", "-H", "0.3",
+           "--profile", "tiny", "--seed", "5", "--out", str(tmp_path / "run")]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     seen = 0
     try:
