@@ -22,15 +22,17 @@ from rfca.engines.yade import binder_dilution_factor
 from rfca.materials import Material, ModelOptions
 from rfca.runspec import LoadingSpec, RunSpec
 from rfca.stages.specimen import cached_specimen
-from tests.conftest import requires_yade
+from tests.conftest import FEWER_STEPS, requires_yade
 
 pytestmark = [pytest.mark.engine, requires_yade]
 
 NOMINAL_TENSILE, NOMINAL_COHESION = (Material().bond_tensile_strength_MPa,
                                      Material().bond_cohesion_MPa)
-FULL = LoadingSpec(test="uct", post_peak_drop=0.15)        # to just past the peak
-SHORT = LoadingSpec(test="uct", max_axial_strain=0.002)    # bonding and the elastic start only
-TENSION = LoadingSpec(test="tension", max_axial_strain=0.002)
+# every run with the certified fewer steps (tests/conftest.py FEWER_STEPS): an effect is compared
+# with the base at the same loading, and the loading rate is not what these tests test
+FULL = LoadingSpec(test="uct", post_peak_drop=0.15, **FEWER_STEPS)        # to just past the peak
+SHORT = LoadingSpec(test="uct", max_axial_strain=0.002, **FEWER_STEPS)    # bonding, elastic start
+TENSION = LoadingSpec(test="tension", max_axial_strain=0.002, **FEWER_STEPS)
 
 
 def _run(h: float, loading: LoadingSpec, **options) -> RunSpec:
@@ -58,7 +60,7 @@ RUNS = {
     "looser_tension": _run(0.7, TENSION, porosity_slope_per_H=0.1, contact_release=True),
     "platen_40": RunSpec(specimen=specimen.profile("tiny").specimen(0.7, seed=1),
                          loading=LoadingSpec(test="triaxial", sigma3_MPa=0.2,
-                                             max_axial_strain=0.002),
+                                             max_axial_strain=0.002, **FEWER_STEPS),
                          options=ModelOptions(platen_friction_deg=40.0)),
 }
 
