@@ -1,75 +1,15 @@
-"""The ``rfca`` command: argument handling only; the work is done by the modules it calls."""
+"""The ``rfca`` command: its parser, the check of its path arguments, and the dispatch to the
+handlers in rfca.commands."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-import math
 import os
 import sys
-import time
-import tomllib
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
-from . import __version__, executor, runner, specimen, validate
-from .analysis import study
-from .engines import get_engine
+from . import __version__, commands, executor, specimen
 from .errors import InputError, RfcaError
-from .materials import ModelOptions
-from .runspec import TESTS, LoadingSpec, RunSpec
-from .stages.specimen import prepare_specimen
-
-
-def _progress():
-    """A progress callback that prints each compacted layer, seating chunk and loading record with
-    the time elapsed and an estimate of the time left."""
-    started, first = time.monotonic(), 0
-    seating_from = (started, 0)   # (time, seating steps) the seating's rate is measured from
-    loading_from: tuple[float, float] | None = None   # (time, axial strain) of the first loading record
-
-    def say(text: str) -> None:
-        print(text, file=sys.stderr, flush=True)
-
-    def show(record: dict) -> None:
-        nonlocal started, first, seating_from, loading_from
-        now, stage = time.monotonic(), record.get("stage")
-        if stage == "loading_resumed":
-            say(f"test resumed from an earlier attempt's checkpoint at step {record['steps']}")
-        elif stage == "loading":
-            strain, cap = abs(record["axial_strain"]), record["max_axial_strain"]
-            loading_from = loading_from or (now, strain)
-            t0, e0 = loading_from
-            left = (now - t0) / (strain - e0) * (cap - strain) if strain > e0 else math.nan
-            say(f"loading: step {record['steps']}, axial strain {100 * strain:.3f}%, load "
-                f"{record['load_Pa'] / 1e6:.3f} MPa (peak so far {record['peak_Pa'] / 1e6:.3f}); it "
-                f"stops on the post-peak drop or at {100 * cap:.1f}% strain: at most "
-                f"{left / 60:.1f} min left")
-        elif stage == "resumed":
-            started, first = now, record["layer"]
-            seated = record.get("seating_steps")
-            seating_from = (now, seated or 0)
-            say(f"resumed from an earlier attempt after layer {first}/{record['layers']}"
-                + (f" and {seated} seating steps" if seated else ""))
-        elif stage == "seating":
-            steps, cap = record["steps"], record["max_steps"]
-            t0, s0 = seating_from
-            left = (now - t0) / (steps - s0) * (cap - steps) if steps > s0 else math.nan
-            say(f"seating: {steps} steps, wall stress {record['wall_stress_Pa'] / 1e6:.3f} MPa "
-                f"(it stops at rest at {record['seating_stress_Pa'] / 1e6:.3f} MPa, or after "
-                f"{cap} steps: at most {left / 60:.1f} min left)")
-        else:
-            elapsed = now - started
-            done, layers = record["layer"], record["layers"]
-            left = specimen.compaction_eta_s(elapsed, done, layers, first)
-            if done == layers:
-                seating_from = (now, 0)
-            then = ("; seating the packing next" if done == layers
-                    else f", about {left / 60:.1f} min left to the last layer")
-            say(f"layer {done}/{layers} compacted, {elapsed / 60:.1f} min elapsed{then}")
-
-    return show
+from .runspec import TESTS, LoadingSpec
 
 
 # Each subcommand's one line (in `rfca --help` and atop its own --help) and its example.
@@ -117,63 +57,6 @@ PACKER_HELP = ("the engine that fills and compacts the specimen (default: the pr
                "the tests are always YADE's)")
 
 
-# the fields a command's flags fill, and the flag to name when a value is refused
-SPECIMEN_FLAGS = {"fine_fraction": "-H", "seed": "--seed", "threads": "--threads",
-                  "timeout_s": "--timeout"}
-RUN_FLAGS = {**SPECIMEN_FLAGS, "sigma3_MPa": "--sigma3", "strain_rate_per_s": "--strain-rate",
-             "density_scaling": "--density-scaling", "fast_rate_factor": "--fast-rate-factor",
-             "fast_rate_until_broken": "--fast-rate-until-broken",
-             "post_peak_drop": "--post-peak-drop", "vtk_every": "--vtk-every",
-             "test_threads": "--threads"}
-# the directories, files and names a command's flags give, by the field their refusal names
-JOB_FLAGS = {"out": "--out", "measured data": "--measured", "campaign file": "--campaign",
-             "parameter": "--param", "effect": "--effects", "effects": "--effects"}
-COMMAND_FLAGS = {"run": {"out": "--out", "specimen": "--specimen"}, "specimen": {"out": "--out"},
-                 "campaign": {"out": "--out"}, "calibrate": JOB_FLAGS, "diagnose": JOB_FLAGS}
-GRAIN_DENSITY_FLAGS = {"rho_fine_g_cm3": "--grain-densities FINE",
-                       "rho_coarse_g_cm3": "--grain-densities COARSE"}
-
-
-@contextmanager
-def _named_by_flags(flags: dict[str, str]) -> Iterator[None]:
-    """An InputError about one of these fields (field -> the flag that gave its value) names the
-    flag the user typed rather than the field it fills."""
-    try:
-        yield
-    except InputError as exc:
-        if exc.field not in flags:
-            raise
-        raise InputError(flags[exc.field], exc.value, exc.allowed, exc.where) from None
-
-
-def _workers(args: argparse.Namespace) -> int | None:
-    """--workers: the embedded cluster's size (None: one per core)."""
-    return None if args.workers is None else validate.number("--workers", args.workers, 1,
-                                                             integer=True)
-
-
-def _conversion(args: argparse.Namespace, base):
-    """The grain densities of --grain-densities, else the campaign's conversion."""
-    from . import measured
-    if not args.grain_densities:
-        return base.lab_conversion
-    conversion = measured.Conversion(*args.grain_densities)
-    with _named_by_flags(GRAIN_DENSITY_FLAGS):
-        conversion.dem_fraction(0.5)   # checks both densities, before any file is read
-    return conversion
-
-
-def _report_disk(out: Path) -> None:
-    """The disk the command's runs and specimens take (docs/security-and-disk.md)."""
-    from .workspace import disk_bytes
-    runs = [p for p in (out / "runs").iterdir() if p.is_dir()] if (out / "runs").is_dir() else []
-    total = disk_bytes(out / "runs")
-    print(f"disk: {len(runs)} runs take {total / 1e6:.1f} MB in {out / 'runs'}"
-          + (f" ({total / len(runs) / 1e6:.2f} MB a run)" if runs else "")
-          + f", specimens {disk_bytes(out / 'specimens') / 1e6:.1f} MB, "
-          f"{disk_bytes(out) / 1e6:.1f} MB in all")
-
-
 DASHBOARD_HELP = ("serve Dask's dashboard on 127.0.0.1 (default: no HTTP server; the cluster "
                   "accepts only rfca's own TLS client)")
 KEEP_RUNS_HELP = ("what each finished run keeps: 'analysis' (default), what this command reads "
@@ -185,98 +68,6 @@ ARCHIVE_HELP = ("a file ending with .tar.xz (made if missing): keep each finishe
                 "is missing")
 
 
-def _specimen_spec(args: argparse.Namespace) -> specimen.SpecimenSpec:
-    """The specimen of -H, --profile, --seed and --packer (default: the profile's packer)."""
-    packer = {"packer": args.packer} if args.packer else {}
-    return specimen.profile(args.profile).specimen(args.H, seed=args.seed, **packer)
-
-
-def _run(args: argparse.Namespace) -> int:
-    optional = {"strain_rate_per_s": args.strain_rate, "vtk_every": args.vtk_every,
-                "density_scaling": args.density_scaling, "fast_rate_factor": args.fast_rate_factor,
-                "fast_rate_until_broken": args.fast_rate_until_broken,
-                "post_peak_drop": args.post_peak_drop}
-    with _named_by_flags(RUN_FLAGS):
-        loading = LoadingSpec(test=args.test, sigma3_MPa=args.sigma3,
-                              **{k: v for k, v in optional.items() if v is not None})
-        run_spec = RunSpec(specimen=_specimen_spec(args), loading=loading,
-                           options=model_options(args.option),
-                           timeout_s=args.timeout, test_threads=args.threads)
-    result = runner.run(run_spec, Path(args.out), progress=_progress(),
-                        specimen_dir=Path(args.specimen) if args.specimen else None)
-    keys = ("status", "E_MPa", "E_R2", "peak_MPa", "axial_strain_at_peak", "n_particles",
-            "porosity", "n_bonds_initial", "n_bonds_broken", "coordination_number",
-            "inertial_number_max", "steps", "wall_time_s", "reproducible")
-    print(json.dumps({k: result.get(k) for k in keys}, indent=1))
-    from . import report
-    print("drew " + ", ".join(str(p) for p in report.run_figures(Path(args.out))))
-    print(f"run directory: {args.out}")
-    return 0
-
-
-def model_options(texts: list[str]) -> ModelOptions:
-    """--option KEY=VALUE texts as ModelOptions, each value read as a TOML value (a bare word
-    as a string), checked as a campaign's [options] section is."""
-    from . import campaign as campaign_file
-    values = {}
-    for text in texts:
-        key, sep, raw = text.partition("=")
-        if not sep or not key.strip():
-            raise InputError("--option", text, "KEY=VALUE, e.g. bond_model=cohesive")
-        try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw.strip()
-        values[key.strip()] = value
-    try:
-        return ModelOptions(**campaign_file.section_values("options", values, "--option"))
-    except InputError as exc:
-        raise InputError(f"--option {exc.field.removeprefix('options.')}", exc.value,
-                         exc.allowed) from None
-
-
-def _specimen(args: argparse.Namespace) -> int:
-    with _named_by_flags(SPECIMEN_FLAGS):
-        spec = _specimen_spec(args)
-        validate.number("timeout_s", args.timeout, *validate.TIMEOUT_S, unit="s")
-        threads = (args.threads if args.threads is not None else
-                   get_engine(spec.packer).default_threads(sum(specimen.particle_counts(spec))))
-        validate.number("threads", threads, 1, os.cpu_count() or 1, integer=True)
-    summary = prepare_specimen(spec, Path(args.out), timeout_s=args.timeout,
-                               progress=_progress(), threads=threads)
-    print(json.dumps({k: v for k, v in summary.items() if k != "compaction_layers"}, indent=1))
-    from . import report
-    print(f"drew {report.specimen_figure(Path(args.out), args.H)}")
-    return 0
-
-
-def _fit(args: argparse.Namespace) -> int:
-    validate.number("--bootstrap", args.bootstrap, 0, 100_000, integer=True)
-    validate.number("--bootstrap-seed", args.bootstrap_seed, 0, 2**32 - 1, integer=True)
-    table = study.load_results(Path(args.path))
-    fits = study.fit_results(table, bootstrap=args.bootstrap, bootstrap_seed=args.bootstrap_seed)
-    out = Path(args.out) if args.out else (Path(args.path) if Path(args.path).is_dir()
-                                            else Path(args.path).parent) / "fits.json"
-    out.write_text(study.as_json(fits))
-    print(study.summary_text(fits))
-    print(f"wrote {out}")
-    return 0
-
-
-def _contacts(args: argparse.Namespace) -> int:
-    run_dir = Path(args.run_dir)
-    evolution, macro, broken = study.run_statistics(run_dir)
-    evolution.to_csv(run_dir / "contact_stats.csv", index=False)
-    broken.to_csv(run_dir / "broken_bonds_vs_strain.csv", index=False)
-    (run_dir / "crack_stats.json").write_text(json.dumps(macro, indent=1) + "\n")
-    cols = ["label", "axial_strain", "n_contacts", "coordination_number", "n_type_I", "n_type_II",
-            "n_type_III", "force_share_type_I", "force_share_type_II", "force_share_type_III"]
-    print(evolution[cols].to_string(index=False, float_format=lambda x: f"{x:.4g}"))
-    print(f"macro-crack: {macro['kind']}, orientation {macro['orientation_deg']} deg from "
-          f"horizontal, elongation {macro['elongation']}, {macro['n_cracks']} broken bonds")
-    print(f"wrote contact_stats.csv, broken_bonds_vs_strain.csv, crack_stats.json in {run_dir}")
-    return 0
-
 
 def _fractions(text: str) -> tuple[float, ...]:
     """``--only-H 0.3,0.4``: fine fractions, checked against the campaign's own later."""
@@ -284,143 +75,6 @@ def _fractions(text: str) -> tuple[float, ...]:
         return tuple(float(x) for x in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: comma-separated numbers, as 0.3,0.4") from None
-
-
-def _archive(args: argparse.Namespace) -> Path | None:
-    """``--archive``, checked to be a .tar.xz file before any engine starts."""
-    from . import archive
-    return archive.check_path("--archive", args.archive) if args.archive else None
-
-
-def _campaign(args: argparse.Namespace) -> int:
-    from . import campaign as campaign_file
-    if args.restore_only and not args.archive:
-        raise InputError("--restore-only", "set", "only with --archive ARCHIVE (what to restore)")
-    camp = campaign_file.load(Path(args.file))
-    if args.test_threads is not None:   # a machine's choice, not the campaign's (not in run hashes)
-        camp = dataclasses.replace(camp, test_threads=validate.number(
-            "--test-threads", args.test_threads, 1, os.cpu_count() or 1, integer=True))
-    started = time.time()
-    table = executor.run_campaign(camp, Path(args.out), scheduler=args.scheduler,
-                                  workers=_workers(args), progress=args.progress,
-                                  specimen_cache=Path(args.specimen_cache) if args.specimen_cache
-                                  else None,
-                                  archive=_archive(args),
-                                  only_h=() if args.restore_only else args.only_h,
-                                  dashboard=args.dashboard)
-    counts = table["status"].value_counts().to_dict()
-    if args.progress != "quiet":
-        print(f"campaign {camp.name}: {len(table)} runs, {counts.get('done', 0)} done, "
-              f"{counts.get('failed', 0)} failed, {time.time() - started:.0f} s; "
-              f"results in {Path(args.out) / 'results.csv'}")
-    return 0 if counts.get("failed", 0) == 0 else 1
-
-
-def _calibrate(args: argparse.Namespace) -> int:
-    from . import calibrate, campaign as campaign_file
-    base = campaign_file.load(Path(args.campaign))
-    problem = calibrate.problem_from(Path(args.measured), base, args.at, args.param, args.seeds,
-                                     args.tolerance, _conversion(args, base))
-    budget = validate.number("--budget", args.budget, 1, 500, integer=True)
-    summary = calibrate.Calibration(problem, Path(args.out), args.specimen_cache).run(
-        budget, scheduler=args.scheduler, workers=_workers(args), validate=not args.no_validate,
-        dashboard=args.dashboard, layout=args.keep_runs,
-        archive=_archive(args))
-    print(("converged" if summary["converged"] else "NOT converged (best evaluation shown)")
-          + f" after {summary['evaluations']} evaluations, {summary['runs']} DEM runs")
-    for name, value in summary["parameters"].items():
-        interval = (summary["identifiability"].get("interval_95") or {}).get(name)
-        print(f"  {name} = {value:.4g}" + (f"  (95% interval {interval[0]:.4g} - {interval[1]:.4g})"
-                                          if interval else "  (interval withheld: see "
-                                          "identifiability in calibration.json)"))
-    for target, pred in zip(summary["targets"], summary["predicted"]):
-        sd = f" +- {pred['sd']:.4g}" if pred["sd"] is not None else ""
-        print(f"  {target['label']}: {pred['mean']:.4g}{sd} against {target['value']:.4g} "
-              f"({100 * summary['relative_error'][target['label']]:+.1f}%, tolerance "
-              f"{100 * target['tolerance']:.1f}%)")
-    if "validation" in summary:
-        print("the calibrated model at every measured H: RMS gap " + ", ".join(
-            f"{q} {v:.1f}%" for q, v in summary["validation"]["rms_gap_pct"].items()))
-    print(f"wrote {Path(args.out) / 'calibration.json'}, calibrated.toml, calibration.png")
-    _report_disk(Path(args.out))
-    return 0 if summary["converged"] else 1
-
-
-def _diagnose(args: argparse.Namespace) -> int:
-    from . import campaign as campaign_file, diagnose
-    base = campaign_file.load(Path(args.campaign))
-    problem = diagnose.problem_from(Path(args.measured), base, args.effects, args.param,
-                                    args.seeds, _conversion(args, base))
-    budget = (None if args.budget_runs is None
-              else validate.number("--budget-runs", args.budget_runs, 1, 10**6, integer=True))
-    summary = diagnose.Diagnosis(problem, Path(args.out), args.specimen_cache).run(
-        budget, scheduler=args.scheduler, workers=_workers(args), dashboard=args.dashboard,
-        layout=args.keep_runs, archive=_archive(args))
-    print(diagnose.summary_text(summary))
-    print(f"wrote {Path(args.out) / diagnose.RESULT_FILE}"
-          + (f", {diagnose.TOML_FILE}" if summary["named_effect"] else "") + ", diagnosis.png")
-    _report_disk(Path(args.out))
-    return 0
-
-
-def _status(args: argparse.Namespace) -> int:
-    from . import results
-    out = Path(args.dir)
-    specs = results.read_plan(out)
-    counts: dict[str, int] = {}
-    for spec in specs:
-        state, reason = results.run_state(out, spec.run_hash())
-        counts[state] = counts.get(state, 0) + 1
-        if args.verbose or state in ("failed", "running"):
-            ld = spec.loading
-            print(f"{state:8s} {spec.run_hash()}  {ld.test:9s} H={spec.specimen.fine_fraction:<5g} "
-                  f"sigma3={ld.sigma3_MPa:<4g} MPa seed={spec.seed}"
-                  + (f"  reason: {reason}" if reason else ""))
-    print(", ".join(f"{counts.get(k, 0)} {k}" for k in ("done", "failed", "running", "pending")))
-    return 0
-
-
-def _report(args: argparse.Namespace) -> int:
-    from . import report
-    path = report.build(Path(args.dir), Path(args.lab) if args.lab else None)
-    print(f"wrote {path}")
-    return 0
-
-
-def _profiles(_: argparse.Namespace) -> int:
-    for p in specimen.PROFILES.values():
-        print(f"{p.name:6s} {p.scales}")
-    return 0
-
-
-# 'rfca design': (flag, key, type, help) of the prototype's properties and of the other settings
-DESIGN_PROTOTYPE_FLAGS = (
-    ("--E-MPa", "E_MPa", float, "prototype elastic modulus, MPa"),
-    ("--c-MPa", "c_MPa", float, "prototype cohesion, MPa"),
-    ("--phi-deg", "phi_deg", float, "prototype friction angle, degrees"),
-    ("--unit-weight-kN-m3", "unit_weight_kN_m3", float, "prototype unit weight, kN/m3"),
-    ("--ucs-MPa", "ucs_MPa", float, "prototype uniaxial compressive strength, MPa"),
-    ("--poisson-ratio", "poisson_ratio", float, "prototype Poisson's ratio (reported)"))
-DESIGN_FLAGS = (
-    ("--geometric-scale", "geometric_scale", float, "C_L = L_prototype / L_model"),
-    ("--unit-weight-scale", "unit_weight_scale", float, "C_gamma (default 1); "
-     "C_sigma = C_L C_gamma"),
-    ("--fits", "fits", str, "fits.json or a directory holding one (rfca fit, a campaign;"
-     " default: the paper's relations, campaigns/data/relations_cui2025.json)"),
-    ("--tolerance", "tolerance", float, "relative tolerance of every target (default 0.1)"),
-    ("--sigma3", "sigma3_MPa", float, "confining stress E is read at, MPa (default 0)"),
-    ("--confidence", "confidence", float, "confidence of the relations' bands (0.95)"),
-    ("--density-table", "density_table", str, "measured mix densities, columns H (mass "
-     "fraction) and density_g_cm3 (default: Table 1)"),
-    ("--rho-fine", "rho_fine_g_cm3", float, "fine aggregate grain density, g/cm3 (2.2)"),
-    ("--rho-coarse", "rho_coarse_g_cm3", float, "coarse aggregate grain density, g/cm3 "
-     "(2.65)"),
-    ("--dem-porosity", "dem_porosity", float, "DEM specimen porosity (0.072)"),
-    ("--specimens", "n_specimens", int, "specimens in the batch (3)"),
-    ("--diameter-mm", "diameter_mm", float, "specimen diameter, mm (50)"),
-    ("--height-mm", "height_mm", float, "specimen height, mm (100)"),
-    ("--mix-density", "mix_density_g_cm3", float, "mix density in the mould, g/cm3 (2.2)"),
-    ("--allowance", "allowance", float, "extra share of the batch for losses (0.1)"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -469,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--specimen", default=None,
                      help="a specimen directory from 'rfca specimen' with the same -H, --profile "
                      "and --seed, used instead of building one (for the hours-long paper packings)")
-    run.set_defaults(func=_run)
+    run.set_defaults(func=commands.run_command)
 
     spc = _command(sub, "specimen")
     spc.add_argument("-H", type=float, required=True, help="fine-aggregate fraction, in (0, 1)")
@@ -483,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "the packer's: YADE 1, as 2 give only 1.24x on 48,000 discs; LIGGGHTS every "
                      "core from 10,000 discs); with more than 1 the packing is not bit-reproducible")
     spc.add_argument("--out", required=True, help="specimen directory (created, or resumed)")
-    spc.set_defaults(func=_specimen)
+    spc.set_defaults(func=commands.specimen_command)
 
     fit = _command(sub, "fit")
     fit.add_argument("path", help="a campaign directory or a results CSV")
@@ -493,11 +147,11 @@ def build_parser() -> argparse.ArgumentParser:
                      "every fit (0: none; 1000 is usual; needs 3 or more seeds)")
     fit.add_argument("--bootstrap-seed", type=int, default=0,
                      help="random seed of the resampling (the same seed, the same intervals)")
-    fit.set_defaults(func=_fit)
+    fit.set_defaults(func=commands.fit_command)
 
     con = _command(sub, "contacts")
     con.add_argument("run_dir", help="a run directory")
-    con.set_defaults(func=_contacts)
+    con.set_defaults(func=commands.contacts_command)
 
     camp = _command(sub, "campaign")
     camp.add_argument("file", help="the campaign file (TOML)")
@@ -524,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="comma-separated fine fractions: run only their runs now (a campaign "
                       "taken in steps, as much as a machine can run at a time); the tables, fits and report cover "
                       "the whole campaign")
-    camp.set_defaults(func=_campaign)
+    camp.set_defaults(func=commands.campaign_command)
 
     cal = _command(sub, "calibrate")
     cal.add_argument("--measured", required=True, help="measured data: a laboratory table (H, "
@@ -559,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help=KEEP_RUNS_HELP)
     cal.add_argument("--archive", default=None, help=ARCHIVE_HELP + "; without the curves, "
                      "which a calibration does not read")
-    cal.set_defaults(func=_calibrate)
+    cal.set_defaults(func=commands.calibrate_command)
 
     dia = _command(sub, "diagnose")
     dia.add_argument("--measured", required=True, help="measured data, either format of "
@@ -585,73 +239,85 @@ def build_parser() -> argparse.ArgumentParser:
                      help=KEEP_RUNS_HELP)
     dia.add_argument("--archive", default=None, help=ARCHIVE_HELP + "; the curve only of a run "
                      "the report draws")
-    dia.set_defaults(func=_diagnose)
+    dia.set_defaults(func=commands.diagnose_command)
 
     st = _command(sub, "status")
     st.add_argument("dir", help="a campaign directory")
     st.add_argument("-v", "--verbose", action="store_true", help="list every run")
-    st.set_defaults(func=_status)
+    st.set_defaults(func=commands.status_command)
 
     rep = _command(sub, "report")
     rep.add_argument("dir", help="a campaign directory")
     rep.add_argument("--lab", default=None, help="laboratory UCT data (columns H, ucs_MPa, E_MPa)")
-    rep.set_defaults(func=_report)
+    rep.set_defaults(func=commands.report_command)
 
     prof = _command(sub, "profiles")
-    prof.set_defaults(func=_profiles)
+    prof.set_defaults(func=commands.profiles_command)
 
     des = _command(sub, "design")
     des.add_argument("file", nargs="?", default=None, help="a design TOML file (optional)")
     des.add_argument("--out", required=True, help="directory for design.json and design.png")
-    for flag, key, kind, text in DESIGN_PROTOTYPE_FLAGS:
+    for flag, key, kind, text in commands.DESIGN_PROTOTYPE_FLAGS:
         des.add_argument(flag, dest=f"prototype.{key}", type=kind, default=None, help=text)
-    for flag, key, kind, text in DESIGN_FLAGS:
+    for flag, key, kind, text in commands.DESIGN_FLAGS:
         des.add_argument(flag, dest=key, type=kind, default=None, help=text)
     des.add_argument("--H-range", dest="H_range", type=float, nargs=2, default=None,
                      metavar=("H_LO", "H_HI"), help="DEM H range searched (default: the fitted)")
-    des.set_defaults(func=_design)
+    des.set_defaults(func=commands.design_command)
     eff = _command(sub, "effects")
     eff.add_argument("--json", action="store_true", help="print it as JSON")
-    eff.set_defaults(func=_effects)
+    eff.set_defaults(func=commands.effects_command)
     return parser
 
 
-def _design(args: argparse.Namespace) -> int:
-    from . import design
-    values = {k: v for k, v in vars(args).items()
-              if v is not None and k not in ("command", "func", "file", "out")}
-    overrides = {"prototype": {k.split(".", 1)[1]: values.pop(k) for k in list(values)
-                               if k.startswith("prototype.")}}
-    for key in ("fits", "density_table"):
-        if key in values:
-            values[key] = str(Path(values[key]).resolve())
-    # the flags given, by the field a refusal names (the batch recipe calls the mix density
-    # density_g_cm3)
-    given = {**{f"prototype.{key}": flag for flag, key, *_ in DESIGN_PROTOTYPE_FLAGS
-                if key in overrides["prototype"]},
-             **{key: flag for flag, key, *_ in DESIGN_FLAGS if key in values},
-             **({"H_range": "--H-range"} if "H_range" in values else {})}
-    if "mix_density_g_cm3" in values:
-        given["density_g_cm3"] = "--mix-density"
-    with _named_by_flags(given):
-        made = (design.from_toml(Path(args.file), {**overrides, **values}) if args.file
-                else design.from_mapping({}, {**overrides, **values}, where="rfca design"))
-        result = design.run(made, Path(args.out))
-    print(design.summary_text(result))
-    print(f"wrote {Path(args.out) / 'design.json'} and design.png")
-    return 0
 
 
-def _effects(args: argparse.Namespace) -> int:
-    from . import effects
-    print(effects.as_json() if args.json else effects.table_text())
-    return 0
+# every path argument, by command and dest: the name the user typed and what it must be, checked
+# before a command starts (a file where a directory is expected ends in a clear refusal, not in a
+# traceback of whatever reads it)
+FILE, DIRECTORY, OUT_DIRECTORY, OUT_FILE, EXISTING = (
+    "an existing file", "an existing directory", "a directory to create or resume (not a file)",
+    "a file to write (not a directory)", "an existing file or directory")
+PATH_ARGS: dict[str, dict[str, tuple[str, str]]] = {
+    "run": {"out": ("--out", OUT_DIRECTORY), "specimen": ("--specimen", DIRECTORY)},
+    "specimen": {"out": ("--out", OUT_DIRECTORY)},
+    "fit": {"path": ("path", EXISTING), "out": ("--out", OUT_FILE)},
+    "contacts": {"run_dir": ("run_dir", DIRECTORY)},
+    "campaign": {"file": ("file", FILE), "out": ("--out", OUT_DIRECTORY),
+                 "specimen_cache": ("--specimen-cache", OUT_DIRECTORY)},
+    **{job: {"measured": ("--measured", FILE), "campaign": ("--campaign", FILE),
+             "out": ("--out", OUT_DIRECTORY), "specimen_cache": ("--specimen-cache", OUT_DIRECTORY)}
+       for job in ("calibrate", "diagnose")},
+    "status": {"dir": ("dir", DIRECTORY)},
+    "report": {"dir": ("dir", DIRECTORY), "lab": ("--lab", FILE)},
+    "design": {"file": ("file", FILE), "out": ("--out", OUT_DIRECTORY), "fits": ("--fits", EXISTING),
+               "density_table": ("--density-table", FILE)},
+}
+WHAT = {"path": "a campaign directory, a tree of run directories or a results CSV file",
+        "run_dir": "a run directory", "dir": "a campaign directory",
+        "--specimen": "a specimen directory from 'rfca specimen'", "--fits": "a fits.json file "
+        "or a directory holding one", "file": "a TOML file"}
+
+
+def check_paths(args: argparse.Namespace) -> None:
+    """Refuses, naming the argument, a path of the wrong kind: a missing file or directory, a
+    file where a directory is expected, a directory where a file is."""
+    for dest, (name, kind) in PATH_ARGS.get(args.command, {}).items():
+        value = getattr(args, dest)
+        if value is None:
+            continue
+        path = Path(value)
+        fits = {FILE: path.is_file(), DIRECTORY: path.is_dir(), EXISTING: path.exists(),
+                OUT_DIRECTORY: not path.exists() or path.is_dir(), OUT_FILE: not path.is_dir()}
+        if not fits[kind]:
+            raise InputError(name, value, f"{kind}" + (f": {WHAT[name]}" if name in WHAT else ""))
 
 
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        with _named_by_flags(COMMAND_FLAGS.get(args.command, {})):
+        check_paths(args)
+        with commands.named_by_flags(commands.COMMAND_FLAGS.get(args.command, {})):
             return args.func(args)
     except BrokenPipeError:
         # the reader of the output (head, less) stopped early: end as a shell tool does, and keep

@@ -20,7 +20,11 @@ def load_results(path: Path) -> pd.DataFrame:
     """A results table from a CSV, a campaign directory (results.csv) or a tree of run directories."""
     path = Path(path)
     if path.is_file():
-        df = pd.read_csv(path, comment="#")
+        try:
+            df = pd.read_csv(path, comment="#")
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+            raise InputError("path", str(path), "a results CSV file, a campaign directory or a "
+                             f"directory holding run directories (not a table: {str(exc).strip()})") from None
     elif (path / "results.csv").exists():
         df = pd.read_csv(path / "results.csv")
     elif path.is_dir():
@@ -480,6 +484,11 @@ def run_statistics(run_dir: Path) -> tuple[pd.DataFrame, dict, pd.DataFrame]:
     """Contact-network evolution, macro-crack summary and broken bonds versus strain of one run."""
     from . import contacts as contact_stats, cracks as crack_stats
     run_dir = Path(run_dir)
+    missing = [name for name in ("result.json", "summary.json", "cracks.csv")
+               if not (run_dir / name).is_file()]
+    if missing:
+        raise InputError("run directory", str(run_dir), "a finished run's directory ('rfca run', "
+                         f"a campaign's runs/*) with its contact tables (missing: {', '.join(missing)})")
     result = json.loads((run_dir / "result.json").read_text())
     summary = json.loads((run_dir / "summary.json").read_text())
     strains = summary["snapshot_strain"]

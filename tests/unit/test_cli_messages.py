@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from rfca import cli
+from rfca import cli, commands
+from rfca.materials import ModelOptions
 
 ROOT = Path(__file__).resolve().parents[2]
 CAMPAIGN = str(ROOT / "campaigns" / "diagnose_tiny.toml")
@@ -119,8 +120,73 @@ def test_a_refused_model_option_names_its_key_and_range(value, named, allowed, t
 
 
 def test_model_options_read_as_a_campaigns_options_section():
-    options = cli.model_options(["bond_model=parallel", "bond_gap_factor=1.0",
+    options = commands.model_options(["bond_model=parallel", "bond_gap_factor=1.0",
                                   "contact_release=true", "genesis_porosity = 0.1"])
     assert (options.bond_model, options.bond_gap_factor, options.contact_release,
             options.genesis_porosity) == ("parallel", 1.0, True, 0.1)
-    assert cli.model_options([]) == cli.ModelOptions()
+    assert commands.model_options([]) == ModelOptions()
+
+
+# arguments that are not paths of the user's files: names, addresses, choices (checked where read)
+NOT_PATHS = {"--param", "--option", "--effects", "--scheduler", "--archive"}
+
+
+def path_arguments() -> list[tuple[str, str]]:
+    """(command, dest) of every argument of every command that takes a text, not a number or a
+    choice: the paths, once NOT_PATHS are left out."""
+    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return sorted((name, action.dest) for name, parser in sub.choices.items()
+                  for action in parser._actions
+                  if action.type in (None, str) and action.choices is None and action.nargs != 0
+                  and action.dest != "help" and not set(action.option_strings) & NOT_PATHS)
+
+
+def test_every_path_argument_is_checked_before_the_command_starts():
+    assert path_arguments() == sorted((command, dest) for command, paths in cli.PATH_ARGS.items()
+                                      for dest in paths)
+
+
+def wrong_kinds(kind: str, tmp_path: Path) -> list[Path]:
+    """Paths of the wrong kind for ``kind``: missing, or a file for a directory and the reverse."""
+    a_file, a_dir = tmp_path / "a_file.toml", tmp_path / "a_dir"
+    a_file.write_text("x = 1\n")
+    a_dir.mkdir(exist_ok=True)
+    return {cli.FILE: [tmp_path / "missing", a_dir], cli.DIRECTORY: [tmp_path / "missing", a_file],
+            cli.EXISTING: [tmp_path / "missing"], cli.OUT_DIRECTORY: [a_file],
+            cli.OUT_FILE: [a_dir]}[kind]
+
+
+# a command's arguments that the one tried replaces or joins ({out}: a fresh directory, {dir}: an
+# existing one)
+ARGUMENTS = {"contacts": ["{dir}"], "status": ["{dir}"], "report": ["{dir}"], **REQUIRED}
+
+
+@pytest.mark.parametrize("command, dest", sorted((c, d) for c, paths in cli.PATH_ARGS.items()
+                                                 for d in paths))
+def test_a_path_of_the_wrong_kind_is_refused_naming_its_argument(command, dest, tmp_path, capsys):
+    name, kind = cli.PATH_ARGS[command][dest]
+    base = [a.format(out=str(tmp_path / "out"), dir=str(tmp_path)) for a in ARGUMENTS[command]]
+    for wrong in wrong_kinds(kind, tmp_path):
+        if name.startswith("-"):
+            argv = list(base)
+            if name in argv:
+                del argv[argv.index(name):argv.index(name) + 2]
+            argv = [command, *argv, name, str(wrong)]
+        else:   # the positional in place of the command's own, if it has one (the first)
+            argv = [command, str(wrong), *(base if base[0].startswith("-") else base[1:])]
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith(f"rfca: error: {name} = ") and f"allowed: {kind}" in err, err
+        assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv, name, allowed", [
+    (["fit", str(ROOT / "campaigns" / "smoke.toml")], "path", "a results CSV file"),
+    (["contacts", str(ROOT / "campaigns")], "run_dir", "a finished run's directory"),
+    (["status", str(ROOT / "campaigns")], "dir", "a directory written by 'rfca campaign'"),
+    (["report", str(ROOT / "campaigns")], "dir", "a directory written by 'rfca campaign'")])
+def test_a_path_of_the_right_kind_but_the_wrong_content_names_its_argument(argv, name, allowed,
+                                                                          capsys):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"rfca: error: {name} = ") and allowed in err, err

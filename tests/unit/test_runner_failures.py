@@ -253,10 +253,10 @@ def test_errors_survive_the_trip_to_another_process():
 
 
 def test_build_progress_names_layers_seating_and_loading_with_estimates(monkeypatch, capsys):
-    from rfca import cli
+    from rfca import commands
     clock = iter([0.0, 600.0, 1500.0, 2100.0, 2400.0, 3000.0, 3600.0, 4200.0])   # seconds
-    monkeypatch.setattr(cli.time, "monotonic", lambda: next(clock))
-    show = cli._progress()
+    monkeypatch.setattr(commands.time, "monotonic", lambda: next(clock))
+    show = commands.progress_printer()
     show({"stage": "compaction", "layer": 1, "layers": 2})
     show({"stage": "compaction", "layer": 2, "layers": 2})
     seat = {"stage": "seating", "max_steps": 40000, "wall_stress_Pa": 8e4, "seating_stress_Pa": 5e4}
