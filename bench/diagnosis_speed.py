@@ -45,7 +45,7 @@ def named(ranked: list[dict]) -> str | None:
 
 
 def timed(problem, s, targets, method: str) -> tuple[float, list[list[dict]]]:
-    diagnose.LSQ_METHOD = method
+    diagnose.surrogate.LSQ_METHOD = method   # where the fits read it
     started = time.perf_counter()
     ranked = [diagnose.candidates(problem, replace(s, target=t)) for t in targets]
     return (time.perf_counter() - started) / len(targets), ranked
