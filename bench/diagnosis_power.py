@@ -250,7 +250,7 @@ def power_curve(root: Path, base: campaign.Campaign, trials: int, k: int,
                for (test, sigma3, quantity), idx
                in t.groupby(["test", "sigma3_MPa", "quantity"]).indices.items()}
     return {"curve": curve, "detectability": analytic, "predicted_at_seeds": predicted,
-            "seed_sd_log": scatter}
+            "seed_sd_log": scatter, "not_tried": list(problem.not_tried)}
 
 
 def table(record: dict) -> str:
@@ -280,6 +280,9 @@ def table(record: dict) -> str:
         cells.append("-" if reduction is None else f"{reduction:.1f}x")
         cells += [f"{predicted[k][name][size]:.2f}" for k in predicted]
         lines.append("| " + " | ".join([name, *cells]) + " |")
+    for r in pc.get("not_tried", []):   # left out of the default set: its base cannot take it
+        lines.append(f"| {r['effect']} | {effects.refusal_text(r)} |"
+                     + " |" * (len(head) - 2))
     none = pc["curve"]["none"]
     lines.append(f"\nFalse positives on no-effect synthetic data: "
                  f"{round(none['wrong_rate'] * none['trials'])} of {none['trials']} "

@@ -221,7 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     dia.add_argument("--campaign", required=True, help="the base campaign (e.g. calibrated.toml)")
     dia.add_argument("--out", required=True, help="diagnosis directory (created or resumed)")
     dia.add_argument("--effects", default=None, help="comma-separated effects to try (default: "
-                     "all of 'rfca effects')")
+                     "every effect of 'rfca effects' the base campaign's [options] can take, "
+                     "each one left out listed with the setting that admits it)")
     dia.add_argument("--param", action="append", default=None, metavar="NAME=LO:HI",
                      help="a base parameter refitted with every effect (repeatable; default: "
                      "those 'rfca calibrate' adjusts for the measured quantities)")

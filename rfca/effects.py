@@ -41,6 +41,8 @@ class Effect:
     switch: str | None = None         # a boolean key that is true exactly when the knob is not off
     tests: tuple[str, ...] = TESTS
     caveat: str = ""                  # a known limit of how the deck realizes it
+    needs: tuple[tuple[str, object], ...] = ()   # [options] settings that admit the effect on
+                                                 # a base whose options refuse it
 
     @property
     def bound(self) -> str:
@@ -89,6 +91,21 @@ class Effect:
         """``base`` (default: the default options) with the effect set to ``value``."""
         return replace(base or ModelOptions(), **self.override(value, base))
 
+    def refusal(self, base: ModelOptions) -> dict | None:
+        """Why ``base`` cannot take the effect, and the settings of ``needs`` it lacks that admit
+        it (``admitted_by``; None if they do not), or None when it can."""
+        try:
+            self.options(self.probe, base)
+        except InputError as exc:
+            admit = {k: v for k, v in self.needs if getattr(base, k) != v}
+            try:
+                self.options(self.probe, replace(base, **admit))
+            except InputError:
+                admit = None
+            return {"effect": self.name, "reason": f"{exc.field} = {exc.value!r} is refused "
+                    f"(allowed: {exc.allowed})", "admitted_by": admit}
+        return None
+
     def value(self, options: ModelOptions) -> float:
         """The effect's knob in ``options`` (its off value when a switch is off)."""
         if self.switch is not None and not getattr(options, self.switch):
@@ -118,6 +135,7 @@ class Effect:
     def to_dict(self) -> dict:
         d = asdict(self)
         d.update(keys=list(self.keys), plausible=list(self.plausible), allowed=list(self.allowed),
+                 needs=dict(self.needs),
                  physical=list(self.physical), bound=self.bound,
                  tests=list(self.tests), off_options=self.override(self.off))
         return d
@@ -209,7 +227,8 @@ EFFECTS: tuple[Effect, ...] = (
                   "force and break the bonds before loading; released, a denser quick specimen "
                   "is stronger and stiffer (docs/parallel-bond.md). The cohesive bond takes "
                   "them stress-free, but they push the discs apart again once a bond breaks in "
-                  "tension: a denser tiny specimen fails earlier and weaker."),
+                  "tension: a denser tiny specimen fails earlier and weaker.",
+           needs=(("contact_release", True),)),
 )
 BY_NAME: dict[str, Effect] = {e.name: e for e in EFFECTS}
 
@@ -231,6 +250,20 @@ def select(names: str | Iterable[str] | None = None) -> tuple[Effect, ...]:
     if not chosen:
         raise InputError("effects", names, "a comma-separated list of " + ", ".join(BY_NAME))
     return tuple(e for e in EFFECTS if e.name in chosen)
+
+
+def settings_text(settings: dict) -> str:
+    """[options] settings as a campaign file writes them: ``contact_release = true``."""
+    import tomli_w
+    return ", ".join(tomli_w.dumps({k: v}).strip() for k, v in settings.items())
+
+
+def refusal_text(refusal: dict) -> str:
+    """An effect left out of a default diagnosis (Effect.refusal): why, and what admits it."""
+    admit = refusal["admitted_by"]
+    return (f"not tried: with it, {refusal['reason']}"
+            + (f"; [options] {settings_text(admit)} in the base campaign admits it" if admit
+               else ""))
 
 
 def as_json() -> str:
@@ -255,7 +288,9 @@ def table_text() -> str:
     for e, row in zip(EFFECTS, rows):
         lines.append("  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip())
         for text in (e.physics, "Physical range: " + e.source + ".",
-                     e.caveat and "Caveat: " + e.caveat):
+                     e.caveat and "Caveat: " + e.caveat,
+                     "Admitted on a base that refuses it by: [options] "
+                     + settings_text(dict(e.needs)) + "." if e.needs else ""):
             lines.extend(textwrap.wrap(text, 96, initial_indent="    ", subsequent_indent="    "))
     return "\n".join(lines)
 

@@ -291,7 +291,7 @@ def cli_markdown(command: str) -> str:
 
 def effects_markdown() -> str:
     """The effect library as a table, then each effect's physical range with its source."""
-    from .effects import EFFECTS
+    from .effects import EFFECTS, settings_text
     rows = ["| effect | `[options]` key | off | plausible | physical | allowed | unit | physics |",
             "|---|---|---|---|---|---|---|---|"]
     ranges = ["", "| effect | physical range | used as | source and reasoning |",
@@ -301,7 +301,9 @@ def effects_markdown() -> str:
         physical = f"{e.physical[0]:g} to {e.physical[1]:g}"
         rows.append(f"| `{e.name}` | {key} | {e.off:g} | {e.plausible[0]:g} to "
                     f"{e.plausible[1]:g} | {physical} | {e.allowed[0]:g} to {e.allowed[1]:g} | "
-                    f"{e.unit} | {_cell(e.physics)} |")
+                    f"{e.unit} | {_cell(e.physics)}"
+                    + (f" On a base whose options refuse it, `{settings_text(dict(e.needs))}` "
+                       "admits it." if e.needs else "") + " |")
         used = "hard cut" if e.prior_sd is None else f"prior (tails sd {e.prior_sd:g})"
         span = f"{physical} {e.unit}".rstrip()
         ranges.append(f"| `{e.name}` | {span} | {used} | {_cell(e.source)} |")

@@ -145,6 +145,10 @@ class Diagnosis:
             confirmed = {m["effect"]: self.held_out(m, obs, surrogate)
                          for m in [refit] + ([best] if best else [])}
             summary = verdict(p, ranked, best, confirmed, surrogate)
+            if p.not_tried:   # so that "none" is never read as none of the whole library
+                summary["verdict"] += (f" ({len(p.effects)} effects tried; not tried, as the base "
+                                       "campaign's [options] cannot take them: "
+                                       + ", ".join(r["effect"] for r in p.not_tried) + ")")
             summary["disagreements"], summary["patterns"] = disagreements(p, base.table,
                                                                          surrogate, refit)
         if summary["named_effect"]:
@@ -154,7 +158,8 @@ class Diagnosis:
         summary.update(runs=len(runs), planned_runs=plan, wall_s=time.time() - started,
                        design_effect=surrogate.design_effect,
                        seeds=list(p.seeds), parameters=[q.name for q in p.parameters],
-                       effects=[e.name for e in p.effects], measured=p.data.provenance(),
+                       effects=[e.name for e in p.effects],
+                       effects_not_tried=list(p.not_tried), measured=p.data.provenance(),
                        evidence=p.evidence(),
                        gap_base_pct=gap_pct(base.log_mean - surrogate.target),
                        rfca_version=__version__)

@@ -14,7 +14,7 @@ import pandas as pd
 from .. import archive, measured
 from ..calibrate import Parameter, parameters_from, positive
 from ..campaign import Campaign
-from ..effects import Effect, select
+from ..effects import Effect, refusal_text, select
 from ..engines import get_engine
 from ..errors import InputError
 from ..runspec import RunSpec
@@ -33,6 +33,9 @@ class Problem:
     parameters: tuple[Parameter, ...]
     effects: tuple[Effect, ...]
     seeds: tuple[int, ...]
+    # the library's effects a default diagnosis leaves out: the base's [options] cannot take them
+    # (Effect.refusal: the effect, the reason and the settings that admit it)
+    not_tried: tuple[dict, ...] = ()
 
     @property
     def table(self) -> pd.DataFrame:
@@ -146,20 +149,25 @@ def problem_from(measured_path: Path, base: Campaign, effects: str | None, param
     positive(data, "a diagnosis compares relative gaps")
     parameters = parameters_from(params, base, data)
     chosen = select(effects)
-    for e in chosen:   # an effect the base's options cannot take is refused before any run
-        try:
-            e.options(e.probe, base.options)
-        except InputError as exc:
-            raise InputError("--effects", e.name, f"effects the base campaign's [options] can "
-                             f"take: with {e.name} there, {exc.field} = {exc.value!r} is refused "
-                             f"(allowed: {exc.allowed}); set it in the base campaign or leave "
-                             f"{e.name} out of --effects") from None
+    refused = [r for r in (e.refusal(base.options) for e in chosen) if r]
+    if effects is not None and refused:   # asked for by name: refused before any run
+        r = refused[0]
+        raise InputError("--effects", r["effect"], f"effects the base campaign's [options] can "
+                         f"take: with {r['effect']} there, {r['reason']}; set it in the base "
+                         f"campaign or leave {r['effect']} out of --effects")
+    # by default, every effect the base can take
+    chosen = tuple(e for e in chosen if e.name not in {r["effect"] for r in refused})
+    if not chosen:
+        raise InputError("--effects", "every effect", "an effect the base campaign's [options] "
+                         "can take: " + "; ".join(f"{r['effect']} {refusal_text(r)}"
+                                                      for r in refused))
     keys = {k for e in chosen for k in e.keys}
     clash = [q.name for q in parameters if q.name in keys]
     if clash:
         raise InputError("--param", ", ".join(clash), "base parameters other than the keys of "
                          "the effects tried")
-    problem = Problem(base, data, tuple(parameters), chosen, tuple(range(1, seeds + 1)))
+    problem = Problem(base, data, tuple(parameters), chosen, tuple(range(1, seeds + 1)),
+                      tuple(refused))
     problem.evidence()   # densities the grain densities cannot hold are refused here
     folds = problem.folds()
     if len(folds) < 3 or data.table["fine_fraction"].nunique() < 2:

@@ -9,6 +9,7 @@ import pandas as pd
 
 from .. import __version__, measured
 from ..campaign import measured_campaign_toml, numeric_parameter
+from ..effects import refusal_text
 from .problem import POROSITY_SLOPE_KEY, Problem
 from .surrogate import Surrogate
 
@@ -81,6 +82,7 @@ def summary_text(summary: dict) -> str:
                      + (f"  (90% power from {100 * c['detectability']['detectable_size']:.0f}%)"
                         if c["detectability"]["detectable_size"] is not None else "")
                      + (f"\n      implausible: {c['implausible']}" if c["implausible"] else ""))
+    lines += [f"  {r['effect']} {refusal_text(r)}" for r in summary.get("effects_not_tried", [])]
     after = "-" if summary["gap_after"] is None else f"{summary['gap_after']:.1f}%"
     excess = ("-" if summary["gap_excess_after"] is None
               else f"{summary['gap_excess_after']:.1f}%")

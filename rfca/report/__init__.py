@@ -12,7 +12,7 @@ from pathlib import Path
 import jinja2
 import pandas as pd
 
-from .. import __version__, measured, specimen
+from .. import __version__, effects, measured, specimen
 from ..analysis import contacts as contact_stats, cracks as crack_stats, study
 from ..design import PAPER_FITS, load_fits
 from ..engines.base import TEMPLATES
@@ -96,7 +96,9 @@ def diagnosis_blocks(summary: dict, out: Path) -> tuple[list[dict], list[dict]]:
                           "detectable_size_pct": None if not c.get("detectability") or
                           c["detectability"]["detectable_size"] is None
                           else 100 * c["detectability"]["detectable_size"]}
-                         for c in summary["candidates"]])
+                         for c in summary["candidates"]]
+                        + [{"effect": r["effect"], "not_tried": effects.refusal_text(r)}
+                           for r in summary.get("effects_not_tried", [])])
     rows["effect"] = rows["effect"].fillna("(base refit)")
     table = _table_block(rows, "diagnosis_candidates", out,
                          f"Candidates, best first: held-out (leave one H out) gap and score "
@@ -107,7 +109,10 @@ def diagnosis_blocks(summary: dict, out: Path) -> tuple[list[dict], list[dict]]:
                          f"gap from real reruns: "
                          f"{summary['gap_before']:.1f}% before"
                          + (f", {summary['gap_after']:.1f}% after" if summary["gap_after"]
-                            is not None else ""))
+                            is not None else "")
+                         + ("; last, the effects not tried, as the base campaign's [options] "
+                            "cannot take them, with what admits them"
+                            if summary.get("effects_not_tried") else ""))
     return [fig], [table]
 
 

@@ -264,13 +264,6 @@ def test_bad_inputs_are_refused_before_any_run(tmp_path, base):
     pd.read_csv(f).query("fine_fraction == 0.3 and test == 'uct'").to_csv(one_h, index=False)
     with pytest.raises(InputError, match="3 or more conditions and 2 or more H"):
         diagnose.problem_from(one_h, base, None, None, 4)
-    # density by H compresses before bonding: on the parallel bond only with the contacts released
-    from dataclasses import replace
-    parallel = replace(base, options=replace(base.options, bond_model="parallel"))
-    with pytest.raises(InputError, match="--effects = 'density_by_H'.*contact_release = False"):
-        diagnose.problem_from(f, parallel, None, None, 4)
-    released = replace(parallel, options=replace(parallel.options, contact_release=True))
-    assert diagnose.problem_from(f, released, None, None, 4).effects == effects.EFFECTS
     problem = diagnose.problem_from(f, base, None, None, 4)
     with pytest.raises(InputError, match="--budget-runs.*at least"):
         diagnose.Diagnosis(problem, tmp_path / "d").run(budget_runs=10, say=lambda _: None)
@@ -385,3 +378,56 @@ def test_the_rows_of_one_specimen_correlate_and_a_shared_pattern_is_inflated_a_c
     same, contrast = np.array([1, 1, 0, 0, 0, 0.0]), np.array([1, -1, 0, 0, 0, 0.0])
     assert s.inflation(same) == pytest.approx(1 + corr[0, 1])
     assert s.inflation(contrast) == 1.0   # never below independent rows
+
+
+def default_mechanics(base: campaign.Campaign) -> campaign.Campaign:
+    """The base with the default [options]: the parallel bond, its contacts not released."""
+    from dataclasses import replace
+    from rfca.materials import ModelOptions
+    return replace(base, options=ModelOptions())
+
+
+def test_the_default_plan_on_the_default_mechanics_leaves_out_what_it_cannot_take(tmp_path, base):
+    default = default_mechanics(base)
+    f = twin_file(tmp_path, default, {}, 0)
+    problem = diagnose.problem_from(f, default, None, None, 4)
+    assert [e.name for e in problem.effects] == [e.name for e in effects.EFFECTS
+                                                 if e.name != "density_by_H"]
+    (left,) = problem.not_tried
+    assert left["effect"] == "density_by_H" and left["admitted_by"] == {"contact_release": True}
+    assert left["reason"].startswith("contact_release = False is refused (allowed: true with "
+                                     "bond_model = 'parallel'")
+    assert effects.refusal_text(left).endswith("[options] contact_release = true in the base "
+                                               "campaign admits it")
+    # the setting it names admits it: all seven are tried
+    from dataclasses import replace
+    released = replace(default, options=replace(default.options, contact_release=True))
+    admitted = diagnose.problem_from(f, released, None, None, 4)
+    assert admitted.effects == effects.EFFECTS and admitted.not_tried == ()
+
+
+def test_an_explicit_request_the_base_cannot_take_is_still_refused(tmp_path, base):
+    default = default_mechanics(base)
+    f = twin_file(tmp_path, default, {}, 0)
+    with pytest.raises(InputError, match=r"^--effects = 'density_by_H' is invalid; allowed: "
+                       r"effects the base campaign's \[options\] can take: with density_by_H "
+                       r"there, contact_release = False is refused"):
+        diagnose.problem_from(f, default, "fine_stiffness,density_by_H", None, 4)
+
+
+def test_a_default_diagnosis_says_which_effects_it_did_not_try_and_why(tmp_path, base):
+    summary = diagnose_twin(tmp_path, default_mechanics(base), {}, 0)
+    assert [r["effect"] for r in summary["effects_not_tried"]] == ["density_by_H"]
+    assert "6 effects tried; not tried" in summary["verdict"] and "density_by_H" in summary["verdict"]
+    assert "density_by_H" not in [c["effect"] for c in summary["candidates"]]
+    text = diagnose.summary_text(summary)
+    assert "density_by_H not tried: with it, contact_release = False is refused" in text
+    import json
+    written = json.loads((tmp_path / "d0" / "diagnosis" / diagnose.RESULT_FILE).read_text())
+    assert written["effects_not_tried"] == summary["effects_not_tried"]
+    from rfca import report   # the report's candidates table ends with it and why
+    _, (table,) = report.diagnosis_blocks(summary, tmp_path)
+    rows = pd.read_csv(tmp_path / f"{table['name']}.csv")
+    assert rows["effect"].iloc[-1] == "density_by_H"
+    assert rows["not_tried"].iloc[-1] == effects.refusal_text(summary["effects_not_tried"][0])
+    assert rows["not_tried"].iloc[:-1].isna().all() and "not tried" in table["caption"]

@@ -78,3 +78,16 @@ def test_a_packing_per_run_decorrelates_the_tests_of_one_seed_and_the_docs_quote
         assert shared["row_correlation"][pair] > 0.6 and abs(own["row_correlation"][pair]) < 0.3
     assert own["design_effect"] < shared["design_effect"]
     assert power.rows_line(own) in (ROOT / "docs/validation/diagnosis.md").read_text()
+
+
+def test_the_power_table_lists_each_effect_not_tried_with_why_and_what_admits_it():
+    from rfca import effects
+    from rfca.materials import ModelOptions
+    record = copy.deepcopy(RECORD)
+    refusal = effects.effect("density_by_H").refusal(ModelOptions())
+    del record["power_curve"]["detectability"]["density_by_H"]
+    record["power_curve"]["not_tried"] = [refusal]
+    lines = power.table(record).splitlines()
+    (row,) = [line for line in lines if line.startswith("| density_by_H |")]
+    assert row.startswith(f"| density_by_H | {effects.refusal_text(refusal)} |")
+    assert "contact_release = true" in row and row.count("|") == lines[0].count("|")
