@@ -28,6 +28,10 @@ from .predictions import (fitted_predictions, load_fits, measured_per_h, ucs_pre
                           unit_weight_prediction)
 from .windows import GRID_POINTS, TargetWindow, compromise, intersect, verdict
 
+# the parts' names that callers (the command, the report, the tests) take from the package
+__all__ = ["PAPER_FITS", "DesignInput", "fitted_predictions", "from_mapping", "from_toml",
+           "load_fits", "measured_per_h", "run", "summary_text", "ucs_prediction"]
+
 
 def run(design: DesignInput, out: Path | None = None) -> dict:
     """Make the design; with ``out``, write design.json and design.png there."""

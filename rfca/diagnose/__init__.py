@@ -54,10 +54,16 @@ from .power import (ALPHA, POWER, SIZE_OF_INTEREST, absorbed_by_base, detectabil
                     size_strength)
 from .problem import Observation, Problem, problem_from
 from .summary import RESULT_FILE, TOML_FILE, disagreements, summary_text, with_effect_toml
-from .surrogate import (LSQ_METHOD, Surrogate, build_surrogate, design_effect,
+from .surrogate import (Surrogate, build_surrogate, design_effect,
                         pooled_seed_variance, row_correlation, screen)
 
 STAGES = ("base", "screen", "confirm")
+# the parts' names that callers (the command, the power bench, the tests) take from the package
+__all__ = ["ALPHA", "POWER", "RESULT_FILE", "SIZE_OF_INTEREST", "STAGES", "TOML_FILE", "Diagnosis",
+           "Observation", "Problem", "Surrogate", "absorbed_by_base", "build_surrogate",
+           "candidates", "design_effect", "detectability", "excess_chi2", "nameable", "observe",
+           "pooled_seed_variance", "problem_from", "row_correlation", "run_specs", "screen",
+           "size_strength", "summary_text", "twin_measurements"]
 
 
 def run_specs(specs: list[RunSpec], out: Path, pool: RunPool, cache: Path,
