@@ -3,6 +3,8 @@ for it, every socket on 127.0.0.1, no HTTP server unless the dashboard is asked 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import psutil
 import pytest
@@ -59,11 +61,22 @@ def test_every_socket_is_tls_on_the_loopback_and_none_serves_http(pool):
     assert all(not w["services"] for w in info["workers"].values())
 
 
+DASHBOARD = """
+from rfca.executor import RunPool
+with RunPool(workers=1, dashboard=True) as pool:
+    print(pool.client().dashboard_link)
+    print("dashboard" in pool.client().scheduler_info()["services"])
+"""
+
+
 def test_the_dashboard_is_served_on_the_loopback_only_when_asked_for():
-    with RunPool(workers=1, dashboard=True) as pool:
-        link = pool.client().dashboard_link
-        assert link.startswith("http://127.0.0.1:")
-        assert "dashboard" in pool.client().scheduler_info()["services"]
+    # in a process of its own: a cluster started beside this module's, after its refused
+    # clients, once found its IO loop not started within distributed's 10 s
+    run = subprocess.run([sys.executable, "-c", DASHBOARD], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    link, served = run.stdout.split()
+    assert link.startswith("http://127.0.0.1:") and served == "True"
 
 
 def test_a_tls_scheduler_without_dask_s_tls_configuration_is_refused_before_connecting(capsys):
