@@ -57,6 +57,8 @@ nav:
       - guide/index.md
       - rfca run: guide/run.md
       - rfca specimen: guide/specimen.md
+      - rfca checkpoint: guide/checkpoint.md
+      - rfca resume: guide/resume.md
       - rfca campaign: guide/campaign.md
       - rfca status: guide/status.md
       - rfca fit: guide/fit.md
@@ -65,6 +67,7 @@ nav:
       - rfca calibrate: guide/calibrate.md
       - rfca diagnose: guide/diagnose.md
       - rfca design: guide/design.md
+      - rfca verify: guide/verify.md
       - rfca effects: guide/effects.md
       - rfca profiles: guide/profiles.md
       - ParaView: guide/paraview.md

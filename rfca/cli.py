@@ -16,6 +16,11 @@ from .runspec import TESTS, LoadingSpec
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("one test on one specimen, into a self-describing run directory",
             "rfca run --test uct -H 0.3 --profile tiny --out runs/first"),
+    "checkpoint": ("carry a stopped run out of its directory: its newest checkpoint and the "
+                   "specimen, one .tar.xz file to resume on another machine",
+                   "rfca checkpoint runs/paper-H0.7 --out paper-H0.7.tar.xz"),
+    "resume": ("resume a run carried by 'rfca checkpoint' in a fresh directory, to the bytes of "
+               "a run never interrupted", "rfca resume paper-H0.7.tar.xz --out runs/paper-H0.7"),
     "specimen": ("fill and compact a specimen only, and report it",
                  "rfca specimen -H 0.3 --profile tiny --out runs/specimen"),
     "campaign": ("run a campaign file (resumable), then fit and report",
@@ -40,6 +45,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "design": ("mix design from a prototype rock: targets by similarity, the H meeting them from "
                "the fitted relations, the batch recipe; options override the TOML file's values",
                "rfca design campaigns/designs/weathered_rock.toml --out runs/design"),
+    "verify": ("run a design's recommended H on fresh specimens (UCT and triaxial tests, c and "
+               "phi refitted) and judge each target against the simulated value (resumable)",
+               "rfca verify --design runs/design --campaign campaigns/quick.toml --seeds 5 "
+               "--out runs/verify"),
     "effects": ("the effect library: each effect's physics, [options] key, off value, plausible "
                 "range, physical range with its source, and unit", "rfca effects --json"),
     "profiles": ("list the specimen profiles and what each scales", "rfca profiles"),
@@ -124,6 +133,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a specimen directory from 'rfca specimen' with the same -H, --profile "
                      "and --seed, used instead of building one (for the hours-long paper packings)")
     run.set_defaults(func=commands.run_command)
+
+    carry = _command(sub, "checkpoint")
+    carry.add_argument("run_dir", help="a stopped run's directory ('rfca run', a campaign's "
+                       "runs/*)")
+    carry.add_argument("--out", required=True, help="the file to write, ending with .tar.xz")
+    carry.set_defaults(func=commands.checkpoint_command)
+
+    resume = _command(sub, "resume")
+    resume.add_argument("file", help="a file written by 'rfca checkpoint'")
+    resume.add_argument("--out", required=True, help="run directory (new or empty)")
+    resume.set_defaults(func=commands.resume_command)
 
     spc = _command(sub, "specimen")
     spc.add_argument("-H", type=float, required=True, help="fine-aggregate fraction, in (0, 1)")
@@ -265,6 +285,25 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("--H-range", dest="H_range", type=float, nargs=2, default=None,
                      metavar=("H_LO", "H_HI"), help="DEM H range searched (default: the fitted)")
     des.set_defaults(func=commands.design_command)
+    ver = _command(sub, "verify")
+    ver.add_argument("--design", required=True, help="design.json of 'rfca design', or its "
+                     "directory")
+    ver.add_argument("--campaign", required=True, help="the campaign whose fits the design used "
+                     "(its profile, specimen, material, options and loading are run)")
+    ver.add_argument("--out", required=True, help="verification directory (created or resumed)")
+    ver.add_argument("--seeds", type=int, default=5, help="fresh specimens (3 or more; default 5)")
+    ver.add_argument("--first-seed", type=int, default=None, help="the first fresh seed "
+                     "(default: the one after the campaign's last)")
+    ver.add_argument("--sigma3", type=_fractions, default=None, help="comma-separated confining "
+                     "stresses of the triaxial tests, MPa (default 0.2,0.4,0.6; the design's own "
+                     "is added)")
+    ver.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
+    ver.add_argument("--workers", type=int, default=None, help="embedded cluster size")
+    ver.add_argument("--progress", choices=executor.PROGRESS_MODES, default="bar",
+                     help="a progress bar, a JSON line per event, or nothing (default bar)")
+    ver.add_argument("--archive", default=None, help=ARCHIVE_HELP + "; each run with its curve")
+    ver.set_defaults(func=commands.verify_command)
+
     eff = _command(sub, "effects")
     eff.add_argument("--json", action="store_true", help="print it as JSON")
     eff.set_defaults(func=commands.effects_command)
@@ -279,31 +318,39 @@ def build_parser() -> argparse.ArgumentParser:
 FILE, DIRECTORY, OUT_DIRECTORY, OUT_FILE, EXISTING = (
     "an existing file", "an existing directory", "a directory to create or resume (not a file)",
     "a file to write (not a directory)", "an existing file or directory")
-PATH_ARGS: dict[str, dict[str, tuple[str, str]]] = {
-    "run": {"out": ("--out", OUT_DIRECTORY), "specimen": ("--specimen", DIRECTORY)},
-    "specimen": {"out": ("--out", OUT_DIRECTORY)},
-    "fit": {"path": ("path", EXISTING), "out": ("--out", OUT_FILE)},
-    "contacts": {"run_dir": ("run_dir", DIRECTORY)},
-    "campaign": {"file": ("file", FILE), "out": ("--out", OUT_DIRECTORY),
-                 "specimen_cache": ("--specimen-cache", OUT_DIRECTORY)},
-    **{job: {"measured": ("--measured", FILE), "campaign": ("--campaign", FILE),
-             "out": ("--out", OUT_DIRECTORY), "specimen_cache": ("--specimen-cache", OUT_DIRECTORY)}
+RUN_DIR, CAMPAIGN_DIR, TOML = "a run directory", "a campaign directory", "a TOML file"
+PATH_ARGS: dict[str, dict[str, tuple[str, str, str]]] = {   # dest: (name, kind, what it holds)
+    "run": {"out": ("--out", OUT_DIRECTORY, RUN_DIR),
+            "specimen": ("--specimen", DIRECTORY, "a specimen directory from 'rfca specimen'")},
+    "specimen": {"out": ("--out", OUT_DIRECTORY, "a specimen directory")},
+    "checkpoint": {"run_dir": ("run_dir", DIRECTORY, "a stopped run's directory"),
+                   "out": ("--out", OUT_FILE, "a .tar.xz file")},
+    "resume": {"file": ("file", FILE, "a .tar.xz file from 'rfca checkpoint'"),
+               "out": ("--out", OUT_DIRECTORY, RUN_DIR)},
+    "fit": {"path": ("path", EXISTING, "a campaign directory, a tree of run directories or a "
+                     "results CSV file"), "out": ("--out", OUT_FILE, "fits.json")},
+    "contacts": {"run_dir": ("run_dir", DIRECTORY, RUN_DIR)},
+    "campaign": {"file": ("file", FILE, TOML), "out": ("--out", OUT_DIRECTORY, CAMPAIGN_DIR),
+                 "specimen_cache": ("--specimen-cache", OUT_DIRECTORY, "a specimen cache")},
+    **{job: {"measured": ("--measured", FILE, "a CSV file"), "campaign": ("--campaign", FILE, TOML),
+             "out": ("--out", OUT_DIRECTORY, f"a {job} directory"),
+             "specimen_cache": ("--specimen-cache", OUT_DIRECTORY, "a specimen cache")}
        for job in ("calibrate", "diagnose")},
-    "status": {"dir": ("dir", DIRECTORY)},
-    "report": {"dir": ("dir", DIRECTORY), "lab": ("--lab", FILE)},
-    "design": {"file": ("file", FILE), "out": ("--out", OUT_DIRECTORY), "fits": ("--fits", EXISTING),
-               "density_table": ("--density-table", FILE)},
+    "status": {"dir": ("dir", DIRECTORY, CAMPAIGN_DIR)},
+    "report": {"dir": ("dir", DIRECTORY, CAMPAIGN_DIR), "lab": ("--lab", FILE, "a CSV file")},
+    "verify": {"design": ("--design", EXISTING, "a design.json or a directory holding one"),
+               "campaign": ("--campaign", FILE, TOML),
+               "out": ("--out", OUT_DIRECTORY, "a verification directory")},
+    "design": {"file": ("file", FILE, TOML), "out": ("--out", OUT_DIRECTORY, "a design directory"),
+               "fits": ("--fits", EXISTING, "a fits.json file or a directory holding one"),
+               "density_table": ("--density-table", FILE, "a CSV file")},
 }
-WHAT = {"path": "a campaign directory, a tree of run directories or a results CSV file",
-        "run_dir": "a run directory", "dir": "a campaign directory",
-        "--specimen": "a specimen directory from 'rfca specimen'", "--fits": "a fits.json file "
-        "or a directory holding one", "file": "a TOML file"}
 
 
 def check_paths(args: argparse.Namespace) -> None:
     """Refuses, naming the argument, a path of the wrong kind: a missing file or directory, a
     file where a directory is expected, a directory where a file is."""
-    for dest, (name, kind) in PATH_ARGS.get(args.command, {}).items():
+    for dest, (name, kind, what) in PATH_ARGS.get(args.command, {}).items():
         value = getattr(args, dest)
         if value is None:
             continue
@@ -311,7 +358,7 @@ def check_paths(args: argparse.Namespace) -> None:
         fits = {FILE: path.is_file(), DIRECTORY: path.is_dir(), EXISTING: path.exists(),
                 OUT_DIRECTORY: not path.exists() or path.is_dir(), OUT_FILE: not path.is_dir()}
         if not fits[kind]:
-            raise InputError(name, value, f"{kind}" + (f": {WHAT[name]}" if name in WHAT else ""))
+            raise InputError(name, value, f"{kind}: {what}")
 
 
 def main(argv: list[str] | None = None) -> int:

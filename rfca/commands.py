@@ -153,13 +153,36 @@ def run_command(args: argparse.Namespace) -> int:
                            timeout_s=args.timeout, test_threads=args.threads)
     result = runner.run(run_spec, Path(args.out), progress=progress_printer(),
                         specimen_dir=Path(args.specimen) if args.specimen else None)
+    return _finished(result, Path(args.out))
+
+
+def checkpoint_command(args: argparse.Namespace) -> int:
+    from . import checkpoint
+    carried = checkpoint.carry_out(Path(args.run_dir), Path(args.out))
+    print(f"carried run {carried['run_hash']}: {carried['files']} files, "
+          f"{carried['bytes'] / 1e6:.2f} MB in {args.out}, "
+          + ("its test's newest checkpoint among them" if carried["test_checkpoint"] else
+             "the specimen as built so far (the test had not checkpointed)")
+          + f"; on another machine: rfca resume {args.out} --out DIR")
+    return 0
+
+
+def resume_command(args: argparse.Namespace) -> int:
+    from . import checkpoint
+    spec = checkpoint.carry_in(Path(args.file), Path(args.out))
+    result = runner.run(spec, Path(args.out), progress=progress_printer())
+    return _finished(result, Path(args.out))
+
+
+def _finished(result: dict, out: Path) -> int:
+    """What 'rfca run' and 'rfca resume' print of a finished run, and its figures."""
     keys = ("status", "E_MPa", "E_R2", "peak_MPa", "axial_strain_at_peak", "n_particles",
             "porosity", "n_bonds_initial", "n_bonds_broken", "coordination_number",
             "inertial_number_max", "steps", "wall_time_s", "reproducible")
     print(json.dumps({k: result.get(k) for k in keys}, indent=1))
     from . import report
-    print("drew " + ", ".join(str(p) for p in report.run_figures(Path(args.out))))
-    print(f"run directory: {args.out}")
+    print("drew " + ", ".join(str(p) for p in report.run_figures(out)))
+    print(f"run directory: {out}")
     return 0
 
 
@@ -390,6 +413,18 @@ def design_command(args: argparse.Namespace) -> int:
     print(design.summary_text(result))
     print(f"wrote {Path(args.out) / 'design.json'} and design.png")
     return 0
+
+
+def verify_command(args: argparse.Namespace) -> int:
+    from . import campaign as campaign_file, verify
+    base = campaign_file.load(Path(args.campaign))
+    result = verify.run(Path(args.design), base, Path(args.out), args.seeds, args.first_seed,
+                        args.sigma3 or verify.DEFAULT_SIGMA3_MPA, scheduler=args.scheduler,
+                        workers=_workers(args), progress=args.progress, archive=_archive(args))
+    print(verify.summary_text(result))
+    print(f"wrote {Path(args.out) / verify.RESULT_FILE}, {verify.CAMPAIGN_FILE}, verification.png")
+    return 0 if all(r["verdict"] in ("met", "not verified") for r in result["targets"].values()) \
+        else 1
 
 
 def effects_command(args: argparse.Namespace) -> int:

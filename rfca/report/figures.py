@@ -457,3 +457,32 @@ def diagnosis(summary: dict):
     fig.suptitle(f"diagnosis: {summary['verdict']} ({summary['runs']} DEM runs)", fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def verification(result: dict):
+    """``rfca verify``: each verified target as a ratio to the target, the tolerance window
+    shaded, the design's predicted band (bar) and mean, and the simulated mean with its 95%
+    interval, green where the target is met."""
+    rows = {n: r for n, r in result["targets"].items() if r["verdict"] != "not verified"}
+    fig, ax = plt.subplots(figsize=(6.4, 0.8 + 0.7 * max(len(rows), 1)))
+    for y, (name, r) in enumerate(rows.items()):
+        t, p, s = r["target"], r["predicted"], r["simulated"]
+        ax.fill_betweenx([y - 0.4, y + 0.4], *(w / t for w in r["window"]), color="C1",
+                         alpha=0.25, lw=0, label=f"target +-{r['tolerance']:.0%}")
+        ax.plot([b / t for b in p["band"]], [y + 0.15] * 2, color="C0", lw=4, alpha=0.5,
+                label="design's predicted band")
+        ax.plot(p["mean"] / t, y + 0.15, "|", color="C0", ms=12)
+        ci = s["ci95"] or [s["mean"], s["mean"]]
+        colour = "C2" if r["met"] else "C3"
+        ax.errorbar(s["mean"] / t, y - 0.15, xerr=[[(s["mean"] - ci[0]) / t],
+                                                   [(ci[1] - s["mean"]) / t]],
+                    fmt="o", color=colour, capsize=3, label="simulated, 95% interval")
+    ax.axvline(1.0, color="C1", lw=1)
+    ax.set_yticks(range(len(rows)), [f"{n}: {r['verdict']}" for n, r in rows.items()],
+                  fontsize=8)
+    ax.set_ylim(-0.6, max(len(rows), 1) - 0.4)
+    ax.set_title(f"Verification at DEM H = {result['H']:.3f}, {result['runs']} runs", fontsize=9)
+    _finish(ax, "value / target", "")
+    _dedupe_legend(ax)
+    fig.tight_layout()
+    return fig

@@ -1,10 +1,13 @@
 """Real YADE runs on tiny specimens: the physics and the contracts of one run."""
 from __future__ import annotations
 
+import gzip
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tarfile
 import time
 from pathlib import Path
 
@@ -12,7 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rfca import outputs, report, runner, specimen
+from rfca import checkpoint, outputs, report, runner, specimen
 from rfca.engines import yade
 from rfca.runspec import RunSpec
 from rfca.stages import launch
@@ -337,9 +340,26 @@ def test_a_run_is_drawn_with_its_curve_and_its_cracks(runs):
     assert all(p.read_bytes()[:4] == b"\x89PNG" for p in paths)
 
 
-@pytest.mark.parametrize("name", ["uct", "uct_released"])   # the parallel bonds' records too
+def carried_elsewhere(out: Path, to: Path) -> RunSpec:
+    """The stopped run at ``out`` carried out by 'rfca checkpoint' into one file, checked to hold
+    no path of this machine, ``out`` removed, and the file unpacked at ``to`` ('rfca resume')."""
+    carried = to.parent / "carried.tar.xz"
+    assert checkpoint.carry_out(out, carried)["test_checkpoint"]
+    with tarfile.open(carried) as tar:
+        for member in tar.getmembers():
+            data = tar.extractfile(member).read()
+            data = gzip.decompress(data) if member.name.endswith(".gz") else data
+            assert str(out.parent).encode() not in data, member.name
+    shutil.rmtree(out)
+    return checkpoint.carry_in(carried, to)
+
+
+# the parallel bonds' records too; the released run's checkpoint moved to a fresh directory, as
+# to another machine
+@pytest.mark.parametrize("name, moved", [("uct", False), ("uct_released", True)])
 def test_an_interrupted_test_resumes_from_its_last_checkpoint_to_the_same_bytes(runs, tmp_path,
-                                                                                monkeypatch, name):
+                                                                                monkeypatch, name,
+                                                                                moved):
     monkeypatch.setattr(launch, "PROGRESS_POLL_S", 0.05)
     out = tmp_path / name
     every = yade.CONTROLS["checkpoint_records"] * yade.CONTROLS["record_interval"]
@@ -352,8 +372,13 @@ def test_an_interrupted_test_resumes_from_its_last_checkpoint_to_the_same_bytes(
         runner.run(RUNS[name], out, progress=stop_after_a_checkpoint)
     assert read_status(out)["reason"].startswith("Interrupted")
     assert (out / "checkpoint.yade.gz").exists()
+    spec = RUNS[name]
+    if moved:
+        out, stopped = tmp_path / "elsewhere" / name, out
+        spec = carried_elsewhere(stopped, out)
+        assert spec.run_hash() == RUNS[name].run_hash()
     records = []
-    result = runner.run(RUNS[name], out, progress=records.append)
+    result = runner.run(spec, out, progress=records.append)
     assert records[0]["stage"] == "loading_resumed" and records[0]["steps"] >= every
     assert all(r["steps"] > records[0]["steps"] for r in records[1:])   # no step run twice
     assert not (out / "checkpoint.yade.gz").exists()   # a finished test carries no checkpoint

@@ -24,6 +24,8 @@ REQUIRED = {
     "campaign": [CAMPAIGN, "--out", "{out}"],
     "calibrate": ["--measured", LAB, "--campaign", CAMPAIGN, "--out", "{out}"],
     "diagnose": ["--measured", LAB, "--campaign", CAMPAIGN, "--out", "{out}"],
+    "verify": ["--design", str(ROOT / "docs" / "design-example" / "paper"), "--campaign",
+               CAMPAIGN, "--out", "{out}"],
     "design": ["--out", "{out}", "--E-MPa", "500", "--c-MPa", "0.5", "--phi-deg", "35",
                "--unit-weight-kN-m3", "25", "--geometric-scale", "50"],
 }
@@ -44,6 +46,8 @@ BAD = {
     ("calibrate", "--workers"): "-1",
     ("diagnose", "--seeds"): "1", ("diagnose", "--budget-runs"): "0",
     ("diagnose", "--grain-densities"): "2.2 -1", ("diagnose", "--workers"): "0",
+    ("verify", "--seeds"): "2", ("verify", "--first-seed"): "-1", ("verify", "--sigma3"): "-0.2",
+    ("verify", "--workers"): "0",
 }
 DESIGN_BAD = {"--E-MPa": "-500", "--c-MPa": "-1", "--phi-deg": "95", "--unit-weight-kN-m3": "0",
               "--ucs-MPa": "-3", "--poisson-ratio": "0.7", "--geometric-scale": "0",
@@ -158,13 +162,15 @@ def wrong_kinds(kind: str, tmp_path: Path) -> list[Path]:
 
 # a command's arguments that the one tried replaces or joins ({out}: a fresh directory, {dir}: an
 # existing one)
-ARGUMENTS = {"contacts": ["{dir}"], "status": ["{dir}"], "report": ["{dir}"], **REQUIRED}
+ARGUMENTS = {"contacts": ["{dir}"], "status": ["{dir}"], "report": ["{dir}"],
+             "checkpoint": ["{dir}", "--out", "{out}.tar.xz"], "resume": [LAB, "--out", "{out}"],
+             **REQUIRED}
 
 
 @pytest.mark.parametrize("command, dest", sorted((c, d) for c, paths in cli.PATH_ARGS.items()
                                                  for d in paths))
 def test_a_path_of_the_wrong_kind_is_refused_naming_its_argument(command, dest, tmp_path, capsys):
-    name, kind = cli.PATH_ARGS[command][dest]
+    name, kind, _ = cli.PATH_ARGS[command][dest]
     base = [a.format(out=str(tmp_path / "out"), dir=str(tmp_path)) for a in ARGUMENTS[command]]
     for wrong in wrong_kinds(kind, tmp_path):
         if name.startswith("-"):
@@ -184,9 +190,33 @@ def test_a_path_of_the_wrong_kind_is_refused_naming_its_argument(command, dest, 
     (["fit", str(ROOT / "campaigns" / "smoke.toml")], "path", "a results CSV file"),
     (["contacts", str(ROOT / "campaigns")], "run_dir", "a finished run's directory"),
     (["status", str(ROOT / "campaigns")], "dir", "a directory written by 'rfca campaign'"),
-    (["report", str(ROOT / "campaigns")], "dir", "a directory written by 'rfca campaign'")])
+    (["report", str(ROOT / "campaigns")], "dir", "a directory written by 'rfca campaign'"),
+    (["checkpoint", str(ROOT / "campaigns"), "--out", "c.tar.xz"], "run_dir",
+     "a run directory of 'rfca run'"),
+    (["checkpoint", str(ROOT / "campaigns"), "--out", "c.zip"], "--out",
+     "a file whose name ends with .tar.xz")])
 def test_a_path_of_the_right_kind_but_the_wrong_content_names_its_argument(argv, name, allowed,
                                                                           capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"rfca: error: {name} = ") and allowed in err, err
+
+
+def test_a_run_carried_in_must_be_one_rfca_checkpoint_wrote_and_a_done_run_is_not_carried(
+        tmp_path, capsys):
+    import tarfile
+    foreign = tmp_path / "foreign.tar.xz"
+    with tarfile.open(foreign, "w:xz") as tar:
+        tar.add(LAB, arcname="lab.csv")
+    assert cli.main(["resume", str(foreign), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rfca: error: file = ") and "written by 'rfca checkpoint'" in err, err
+    assert not (tmp_path / "out").exists()
+    done = tmp_path / "done"
+    done.mkdir()
+    (done / "status.json").write_text('{"status": "done", "run_hash": "0123456789abcdef"}')
+    (done / "spec.json").write_text("{}")
+    assert cli.main(["checkpoint", str(done), "--out", str(tmp_path / "c.tar.xz")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rfca: error: run_dir = ") and "this one is done" in err, err
+    assert not (tmp_path / "c.tar.xz").exists()
