@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from . import validate
-from .analysis import mohr_coulomb
+from .analysis import mohr_coulomb, study
 from .campaign import Campaign, parse
 from .errors import InputError, UntrustedFit
 from .workspace import write_text_atomic
@@ -106,12 +106,15 @@ def simulated(table: pd.DataFrame, e_sigma3_MPa: float, bootstrap_seed: int = 0)
             out[name] = {"mean": None, "ci95": None, "error": str(exc), "method": method}
         return out
     drawn = _seed_bootstrap(peaks, bootstrap_seed)
+    # judged as rfca fit judges a fit: below MIN_R2 the refit's numbers are shown, not trusted
+    untrusted = ({} if fit.R2 >= study.MIN_R2 else
+                 {"error": f"untrusted Mohr-Coulomb refit: R2 = {fit.R2:.3f} < {study.MIN_R2}"})
     for name in ("c_MPa", "phi_deg"):
         values = [getattr(f, name) for f in drawn]
         out[name] = {"mean": getattr(fit, name), "se": getattr(fit, f"{name}_se"),
                      "ci95": [float(v) for v in np.percentile(values, [2.5, 97.5])]
                      if values else None, "R2": fit.R2, "n": int(peaks["seed"].nunique()),
-                     "bootstrap_fitted": len(values), "method": method}
+                     "bootstrap_fitted": len(values), "method": method, **untrusted}
     return out
 
 
@@ -139,11 +142,13 @@ def compare(design: dict, sim: dict) -> dict:
     for name, target in design["targets"].items():
         tol = design["tolerance"].get(name)
         pred = design["predicted_at_recipe_H"].get(name)
-        if name not in SIMULATED or pred is None or sim.get(name, {}).get("mean") is None:
+        if (name not in SIMULATED or pred is None or sim.get(name, {}).get("mean") is None
+                or "error" in sim[name]):
             why = ("not simulated: a 2D DEM specimen gives none" if name not in SIMULATED
                    else "no prediction at the recipe's H" if pred is None
                    else sim.get(name, {}).get("error", "no finished run gives it"))
-            rows[name] = {"target": target, "verdict": "not verified", "why": why}
+            rows[name] = {"target": target, "verdict": "not verified", "why": why,
+                          **({"simulated": sim[name]} if name in sim else {})}
             continue
         s = sim[name]
         window = [target * (1 - tol), target * (1 + tol)]

@@ -34,9 +34,9 @@ RUNS = {
         test="uct", strain_rate_per_s=BASE_RATE / 2, **FAST)),
     "uct_fast_late_switch": RunSpec(specimen=SPEC, loading=LoadingSpec(
         test="uct", **(FAST | {"fast_rate_until_broken": 0.02}))),
-    "triaxial": RunSpec(specimen=SPEC, loading=LoadingSpec(test="triaxial", sigma3_MPa=0.2)),
     # a Mohr-Coulomb envelope's three confining stresses, with the certified fewer steps: the fit
-    # is the analysis under test, not the loading rate
+    # is the analysis under test, not the loading rate; the 0.2 MPa one is also the triaxial test
+    # whose confinement, gauge and breaks are checked
     **{f"triaxial_fast_{s3:g}": RunSpec(specimen=SPEC, loading=LoadingSpec(
         test="triaxial", sigma3_MPa=s3, **FAST)) for s3 in (0.0, 0.2, 0.4)},
     "tension": RunSpec(specimen=SPEC, loading=LoadingSpec(test="tension")),

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from rfca import campaign, design, verify
+from rfca.analysis import study
 from tests.conftest import requires_yade
 
 pytestmark = [pytest.mark.engine, requires_yade, pytest.mark.timeout(1800)]
@@ -29,13 +30,19 @@ def test_a_design_is_verified_on_fresh_specimens_target_by_target(tmp_path):
     assert result["H"] == pytest.approx(made["recipe"]["at_dem_H"])
     assert result["seeds"] == [2, 3, 4] and result["runs"] == 9 and result["failed"] == 0
     rows = result["targets"]
-    for name in ("E_MPa", "c_MPa", "phi_deg", "ucs_MPa"):
+    assert {"E_MPa", "c_MPa", "phi_deg"} <= set(rows)   # the worked example's targets
+    for name in set(verify.SIMULATED) & set(rows):
         r = rows[name]
-        s, (lo, hi) = r["simulated"], r["window"]
+        s = r["simulated"]
         assert s["ci95"][0] <= s["mean"] <= s["ci95"][1], name
+        if r["verdict"] == "not verified":   # only a refit rfca fit would not trust
+            assert name in ("c_MPa", "phi_deg") and s["R2"] < study.MIN_R2, r
+            continue
+        lo, hi = r["window"]
         assert r["met"] == (lo <= s["mean"] <= hi), name   # the verdict is the numbers'
         assert r["predicted"] == made["predicted_at_recipe_H"][name]
-    assert rows["c_MPa"]["simulated"]["n"] == 3 and rows["c_MPa"]["simulated"]["R2"] > 0.5
+    assert rows["E_MPa"]["verdict"] != "not verified"
+    assert rows["c_MPa"]["simulated"]["n"] == 3
     assert rows["unit_weight_kN_m3"]["verdict"] == "not verified"
     assert json.loads((out / verify.RESULT_FILE).read_text()) == result
     assert (out / "verification.png").read_bytes()[:4] == b"\x89PNG"

@@ -86,6 +86,10 @@ def test_each_target_is_met_missed_inside_the_band_missed_or_not_verified():
     off = dict(design(), targets={**design()["targets"], "E_MPa": 300.0})
     e = verify.compare(off, verify.simulated(runs(), 0.0))["E_MPa"]
     assert e["verdict"] == "not met, inside the predicted band" and e["gap_to_target_pct"] > 30
+    # specimens scattered far beyond their envelope: the refit is shown, not trusted
+    loose = verify.compare(design(), verify.simulated(runs(scatter=0.6), 0.0))["c_MPa"]
+    assert loose["verdict"] == "not verified" and "untrusted" in loose["why"]
+    assert loose["simulated"]["R2"] < 0.8
     text = verify.summary_text({"H": 0.35, "runs": 24, "seeds": list(range(6)), "targets": rows})
     assert "phi_deg" in text and "not met" in text and "not verified" in text
 
