@@ -16,7 +16,7 @@ from rfca.runspec import LoadingSpec, RunSpec
 from tests.conftest import requires_yade
 
 pytestmark = [pytest.mark.engine, requires_yade]
-TESTS = [("uct", "uct"), ("triaxial", "triaxial"), ("tension", "tension")]
+TESTS = [("uct", "uct"), ("triaxial_fast_0.2", "triaxial"), ("tension", "tension")]
 
 
 def _snapshots(run_dir: Path) -> pd.DataFrame:

@@ -34,7 +34,7 @@ def load(run_dir: Path, test: str):
     return curve, result, strain, stress
 
 
-@pytest.mark.parametrize("name, test", [("uct", "uct"), ("triaxial", "triaxial"),
+@pytest.mark.parametrize("name, test", [("uct", "uct"), ("triaxial_fast_0.2", "triaxial"),
                                         ("tension", "tension"), ("uct_parallel", "uct"),
                                         ("uct_released", "uct")])
 def test_curve_rises_peaks_and_softens(runs, name, test):
