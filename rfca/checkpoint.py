@@ -9,7 +9,6 @@ interrupted (tests/engine/test_yade_runs.py).
 """
 from __future__ import annotations
 
-import io
 import json
 import os
 import tarfile
@@ -21,7 +20,7 @@ from .engines import get_engine
 from .errors import InputError
 from .runspec import RunSpec
 from .stages.specimen import packer_for
-from .workspace import (RUNNING_FILE, SPEC_FILE, check_unclaimed, read_status, stopped_attempts)
+from .workspace import RUNNING_FILE, SPEC_FILE, check_unclaimed, read_status, stopped_attempts
 
 LEFT_BEHIND = (".log", RUNNING_FILE)   # name endings a carried attempt leaves behind
 
@@ -78,7 +77,7 @@ def carry_in(path: Path, out: Path) -> RunSpec:
         if SPEC_FILE not in tar.getnames():
             raise InputError("file", str(path), "a file written by 'rfca checkpoint' (it holds "
                              f"no {SPEC_FILE})")
-        spec = RunSpec.from_dict(json.load(io.BytesIO(tar.extractfile(SPEC_FILE).read())))
+        spec = RunSpec.from_dict(json.loads(tar.extractfile(SPEC_FILE).read()))
         out.mkdir(parents=True, exist_ok=True)
         tar.extractall(out, filter="data")   # the data filter: no member lands outside ``out``
     return spec

@@ -78,8 +78,9 @@ ARCHIVE_HELP = ("a file ending with .tar.xz (made if missing): keep each finishe
 
 
 
-def _fractions(text: str) -> tuple[float, ...]:
-    """``--only-H 0.3,0.4``: fine fractions, checked against the campaign's own later."""
+def _numbers(text: str) -> tuple[float, ...]:
+    """A comma-separated list of numbers (``--only-H 0.3,0.4``, ``--sigma3 0.2,0.4``), each
+    checked where it is used."""
     try:
         return tuple(float(x) for x in text.split(","))
     except ValueError:
@@ -194,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     camp.add_argument("--restore-only", action="store_true",
                       help="with --archive: restore its runs, then fit and report what is done, "
                       "running nothing")
-    camp.add_argument("--only-H", dest="only_h", type=_fractions, default=None,
+    camp.add_argument("--only-H", dest="only_h", type=_numbers, default=None,
                       help="comma-separated fine fractions: run only their runs now (a campaign "
                       "taken in steps, as much as a machine can run at a time); the tables, fits and report cover "
                       "the whole campaign")
@@ -294,7 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     ver.add_argument("--seeds", type=int, default=5, help="fresh specimens (3 or more; default 5)")
     ver.add_argument("--first-seed", type=int, default=None, help="the first fresh seed "
                      "(default: the one after the campaign's last)")
-    ver.add_argument("--sigma3", type=_fractions, default=None, help="comma-separated confining "
+    ver.add_argument("--sigma3", type=_numbers, default=None, help="comma-separated confining "
                      "stresses of the triaxial tests, MPa (default 0.2,0.4,0.6; the design's own "
                      "is added)")
     ver.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")

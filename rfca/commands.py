@@ -387,8 +387,6 @@ DESIGN_FLAGS = (
     ("--allowance", "allowance", float, "extra share of the batch for losses (0.1)"))
 
 
-
-
 def design_command(args: argparse.Namespace) -> int:
     from . import design
     values = {k: v for k, v in vars(args).items()

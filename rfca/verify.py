@@ -72,29 +72,23 @@ def plan(design: dict, base: Campaign, seeds: int, first_seed: int | None,
     return parse(tomllib.loads(text), where="verification campaign", source=text)
 
 
-def _t_interval(values: np.ndarray) -> list[float] | None:
-    """The mean's 95% t-interval over replicate specimens (None below two)."""
-    from scipy import stats
-    values = values[np.isfinite(values)]
-    if values.size < 2:
-        return None
-    half = stats.t.ppf(0.975, values.size - 1) * values.std(ddof=1) / math.sqrt(values.size)
-    return [float(values.mean() - half), float(values.mean() + half)]
-
-
 def simulated(table: pd.DataFrame, e_sigma3_MPa: float, bootstrap_seed: int = 0) -> dict:
     """Each simulated target of the verification runs: its mean over specimens, 95% interval
     and specimens: E at ``e_sigma3_MPa`` and the UCS (t-intervals), c and phi refitted per
     specimen set (Mohr-Coulomb over every run, seed-bootstrap percentile intervals)."""
     done = table[table["status"] == "done"] if "status" in table.columns else table
     out = {}
-    uct = done[done["test"] == "uct"]
-    at = done[np.isclose(done["sigma3_MPa"], e_sigma3_MPa)
-              & (done["test"] == ("uct" if e_sigma3_MPa == 0 else "triaxial"))]
-    for name, values in (("E_MPa", at["E_MPa"]), ("ucs_MPa", uct["peak_MPa"])):
-        v = values.to_numpy(float)
-        out[name] = {"mean": float(np.nanmean(v)) if v.size else None,
-                     "ci95": _t_interval(v), "n": int(np.isfinite(v).sum()),
+    # per condition: the mean over specimens and its 95% t-interval's half-width
+    scatter = study.replicate_scatter(done, ("peak_MPa", "E_MPa"))
+    e_test = "uct" if e_sigma3_MPa == 0 else "triaxial"
+    for name, test, s3, q in (("E_MPa", e_test, e_sigma3_MPa, "E_MPa"),
+                              ("ucs_MPa", "uct", 0.0, "peak_MPa")):
+        at = scatter[(scatter["test"] == test) & np.isclose(scatter["sigma3_MPa"], s3)]
+        mean, half = ((float(at[f"{q}_mean"].iloc[0]), float(at[f"{q}_ci95"].iloc[0]))
+                      if len(at) else (math.nan, math.nan))
+        out[name] = {"mean": mean if math.isfinite(mean) else None,
+                     "ci95": [mean - half, mean + half] if math.isfinite(half) else None,
+                     "n": int(at["n_seeds"].iloc[0]) if len(at) else 0,
                      "method": "mean over specimens, 95% t-interval"}
     peaks = done[done["test"].isin(["uct", "triaxial"])].dropna(subset=["peak_MPa"])
     method = ("Mohr-Coulomb over every run (Eq. 5-6), 95% percentile interval of the specimens "

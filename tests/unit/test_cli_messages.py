@@ -65,7 +65,7 @@ def numeric_flags() -> list[tuple[str, str]]:
     return sorted((name, action.option_strings[0])
                   for name, parser in sub.choices.items() for action in parser._actions
                   if action.option_strings and (action.type in (int, float)
-                                                or action.type is cli._fractions))
+                                                or action.type is cli._numbers))
 
 
 def test_every_numeric_flag_has_a_refused_value_here():
